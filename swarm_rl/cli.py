@@ -1,0 +1,129 @@
+"""Command line: ``swarm-rl evaluate`` and ``swarm-rl render``."""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import inspect
+import sys
+from pathlib import Path
+
+import torch
+
+DEFAULT_POLICIES = {"rendezvous": "centralized,circumcenter,averaging", "particle_assignment": "centralized"}
+DEFAULT_AGENTS = {"rendezvous": "10,20,50,100", "particle_assignment": "2,5,10,20"}
+
+
+def _int_list(text: str) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if not values:
+        raise argparse.ArgumentTypeError("expected at least one integer")
+    return values
+
+
+def env_options(task: str, pairs: list[str]) -> dict:
+    """``["eps=0.5", "horizon=300"]`` -> keyword arguments of the task's environment."""
+    from swarm_rl.envs import TASKS, SwarmEnv
+
+    allowed = set(inspect.signature(TASKS[task].__init__).parameters)
+    allowed |= set(inspect.signature(SwarmEnv.__init__).parameters)
+    allowed -= {"self", "kwargs", "num_agents", "batch_size", "seed", "expert_labels"}
+    options = {}
+    for pair in pairs:
+        name, sep, value = pair.partition("=")
+        if not sep:
+            raise ValueError(f"--env expects NAME=VALUE, got {pair!r}")
+        if name not in allowed:
+            raise ValueError(f"unknown --env option {name!r} for {task}; allowed: {', '.join(sorted(allowed))}")
+        try:
+            options[name] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            options[name] = value
+    return options
+
+
+def _common(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--task", choices=["rendezvous", "particle_assignment"], default="rendezvous")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the initial states")
+    parser.add_argument("--env", action="append", default=[], metavar="NAME=VALUE",
+                        help="environment parameter, e.g. --env horizon=300 (repeatable)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="swarm-rl", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    ev = sub.add_parser("evaluate", help="compare policies across swarm sizes")
+    _common(ev)
+    ev.add_argument("--policies", help="comma-separated policy names "
+                    "(default: all of the task's: rendezvous centralized,circumcenter,averaging)")
+    ev.add_argument("--agents", type=_int_list, help="comma-separated K values "
+                    "(default 10,20,50,100; particle assignment 2,5,10,20)")
+    ev.add_argument("--trials", type=int, default=25, help="episodes per policy and K")
+    ev.add_argument("--out", type=Path, default=Path("outputs/evaluate"), help="output folder")
+    ev.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+    rd = sub.add_parser("render", help="draw one episode as a GIF and a PNG of chosen frames")
+    _common(rd)
+    rd.add_argument("--policy", default="centralized")
+    rd.add_argument("--agents", type=int, default=20, help="K")
+    rd.add_argument("--out", type=Path, default=Path("outputs/episode.gif"), help="GIF path")
+    rd.add_argument("--frames", type=_int_list, help="steps drawn in the PNG (default: 4 spread over the episode)")
+    rd.add_argument("--max-steps", type=int, default=None, help="steps to simulate (default: until done)")
+    rd.add_argument("--fps", type=int, default=8)
+    return parser
+
+
+def _evaluate(args) -> None:
+    from swarm_rl.evaluation import evaluate, format_table, write_results
+
+    policies = [p for p in (args.policies or DEFAULT_POLICIES[args.task]).split(",") if p]
+    agents = args.agents or _int_list(DEFAULT_AGENTS[args.task])
+    rows = evaluate(task=args.task, policies=policies, agents=agents, trials=args.trials,
+                    seed=args.seed, env_kwargs=env_options(args.task, args.env),
+                    progress=not args.no_progress)
+    paths = write_results(rows, args.out)
+    print(format_table(rows))
+    print("wrote " + ", ".join(str(p) for p in paths.values()))
+
+
+def _render(args) -> None:
+    from swarm_rl.envs import make_env
+    from swarm_rl.evaluation import run_episodes
+    from swarm_rl.evaluation.render import save_animation, save_frames
+    from swarm_rl.experts import make_policy
+
+    env = make_env(args.task, num_agents=args.agents, batch_size=[1], seed=args.seed,
+                   expert_labels=False, **env_options(args.task, args.env))
+    policy = make_policy(args.policy, env)
+    episodes = run_episodes(env, policy, max_steps=args.max_steps, record=True)
+    frames = episodes.frames
+    last = len(frames) - 1
+    steps = args.frames or sorted({0, last // 3, 2 * last // 3, last})
+    gif = save_animation(frames, args.out, env=env, fps=args.fps)
+    png = save_frames(frames, steps, Path(args.out).with_suffix(".png"), env=env)
+    t = episodes.times[0].item()
+    outcome = f"goal reached at t = {t:.0f}" if t == t else f"goal not reached in {last} steps"
+    print(f"{args.task} / {args.policy} / K = {args.agents}: {outcome}; wrote {gif}, {png}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.threads < 1:
+        print("swarm-rl: error: --threads must be >= 1", file=sys.stderr)
+        return 2
+    torch.set_num_threads(args.threads)
+    try:
+        {"evaluate": _evaluate, "render": _render}[args.command](args)
+    except ValueError as error:
+        print(f"swarm-rl: error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

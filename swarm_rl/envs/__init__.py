@@ -1,0 +1,18 @@
+"""Batched TorchRL environments of the paper's two tasks."""
+
+from swarm_rl.envs import geometry  # noqa: F401  (imported first: the experts build on it)
+from swarm_rl.envs._base import SwarmEnv
+from swarm_rl.envs.particle_assignment import ParticleAssignmentEnv
+from swarm_rl.envs.rendezvous import RendezvousEnv
+
+TASKS = {"rendezvous": RendezvousEnv, "particle_assignment": ParticleAssignmentEnv}
+
+
+def make_env(task: str, **kwargs) -> SwarmEnv:
+    """Build the environment of a task by name (``rendezvous`` or ``particle_assignment``)."""
+    if task not in TASKS:
+        raise ValueError(f"task must be one of {sorted(TASKS)}, got {task!r}")
+    return TASKS[task](**kwargs)
+
+
+__all__ = ["SwarmEnv", "RendezvousEnv", "ParticleAssignmentEnv", "TASKS", "make_env"]

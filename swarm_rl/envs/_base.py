@@ -1,0 +1,303 @@
+"""Shared machinery of the swarm environments: validation, specs, batched reset, seeding.
+
+A task subclasses :class:`SwarmEnv` and provides the task-specific pieces: how to sample a
+state, which states are acceptable starts, the control force, the observation, the goal
+and the expert. The physics state (positions, velocities, targets, step counts) lives on
+``self`` as one batched TensorDict that every reset updates only where ``"_reset"`` is set;
+it is also emitted under ``"state"`` for the expert and for centralized critics.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from swarm_rl import keys
+from swarm_rl.envs.dynamics import clip_norm, double_integrator, pd_control
+from swarm_rl.envs.geometry import action_centres, num_bins
+
+
+def _positive(name: str, value: float) -> float:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    return float(value)
+
+
+def _batch_size(batch_size: int | Sequence[int] | torch.Size) -> torch.Size:
+    size = torch.Size([batch_size] if isinstance(batch_size, int) else batch_size)
+    if len(size) != 1 or size[0] < 1:
+        raise ValueError(f"batch_size must be [B] with B >= 1, got {list(size)}")
+    return size
+
+
+def sample_disc(shape: Sequence[int], radius: float, generator: torch.Generator, device) -> torch.Tensor:
+    """Points uniform in a disc of the given radius centred at the origin: [*shape, 2]."""
+    r = radius * torch.rand(*shape, generator=generator, device=device).sqrt()
+    theta = 2 * math.pi * torch.rand(*shape, generator=generator, device=device)
+    return torch.stack([r * theta.cos(), r * theta.sin()], dim=-1)
+
+
+class SwarmEnv(EnvBase):
+    """Batched swarm of ``K`` double-integrator agents steered by discrete waypoints.
+
+    Keyword Args:
+        num_agents: ``K``.
+        batch_size: ``[B]``, the number of independent swarms simulated together.
+        d_lim: visibility radius.
+        r_in: radius of the inner bin (the "hold" action), in ``(0, d_lim)``.
+        num_sectors: ring sectors; ``P = 1 + num_sectors`` bins and actions.
+        dt: integration step.
+        kp, kd: PD gains of the waypoint controller.
+        u_max: force limit (norm of the control).
+        disc_radius: initial swarm radius at ``K = 10``; it grows as ``sqrt(K / 10)`` so the
+            density is the same for every ``K``.
+        horizon: steps after which an episode is truncated.
+        expert_labels: emit the centralized expert's action at every step.
+        max_resample: rounds of rejection sampling before a reset gives up.
+        device: torch device of every tensor.
+        seed: seed of the environment's ``torch.Generator`` (random if ``None``).
+    """
+
+    batch_locked = True
+    _supports_set_state = True
+    min_agents = 1
+
+    def __init__(
+        self,
+        *,
+        num_agents: int,
+        batch_size: int | Sequence[int] | torch.Size = (1,),
+        d_lim: float = 1.0,
+        r_in: float = 0.2,
+        num_sectors: int = 8,
+        dt: float = 0.1,
+        kp: float = 4.0,
+        kd: float = 3.0,
+        u_max: float = 3.0,
+        disc_radius: float = 1.0,
+        horizon: int = 500,
+        expert_labels: bool = True,
+        max_resample: int = 1000,
+        device: torch.device | str | None = None,
+        seed: int | None = None,
+    ):
+        if not isinstance(num_agents, int) or num_agents < self.min_agents:
+            raise ValueError(f"num_agents must be an integer >= {self.min_agents}, got {num_agents!r}")
+        self.d_lim = _positive("d_lim", d_lim)
+        if not (isinstance(r_in, (int, float)) and 0 < r_in < d_lim):
+            raise ValueError(f"r_in must lie in (0, d_lim) = (0, {d_lim}), got {r_in!r}")
+        if not isinstance(num_sectors, int) or num_sectors < 1:
+            raise ValueError(f"num_sectors must be an integer >= 1, got {num_sectors!r}")
+        if not isinstance(horizon, int) or horizon < 1:
+            raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}")
+        if not isinstance(max_resample, int) or max_resample < 1:
+            raise ValueError(f"max_resample must be an integer >= 1, got {max_resample!r}")
+        super().__init__(device=device or "cpu", batch_size=_batch_size(batch_size))
+        self.num_agents = num_agents
+        self.r_in = float(r_in)
+        self.num_sectors = num_sectors
+        self.num_bins = num_bins(num_sectors)
+        self.dt = _positive("dt", dt)
+        self.kp, self.kd = _positive("kp", kp), _positive("kd", kd)
+        self.u_max = _positive("u_max", u_max)
+        self.disc_radius = _positive("disc_radius", disc_radius)
+        self.horizon = horizon
+        self.expert_labels = bool(expert_labels)
+        self.max_resample = max_resample
+        self.action_centres = action_centres(
+            r_in=self.r_in, d_lim=self.d_lim, num_sectors=num_sectors
+        ).to(self.device)
+        self._make_specs()
+        self._physics: TensorDict | None = None
+        self.rng: torch.Generator | None = None
+        if seed is None:
+            seed = int(torch.empty((), dtype=torch.int64).random_().item())
+        self.set_seed(seed)
+
+    # ----- task hooks --------------------------------------------------------------
+    @property
+    def swarm_radius(self) -> float:
+        """Radius of the disc the initial swarm is drawn from."""
+        return self.disc_radius * math.sqrt(self.num_agents / 10)
+
+    def _state_keys(self) -> tuple[str, ...]:
+        return ("positions", "velocities")
+
+    def _sample_states(self, n: int) -> TensorDict:
+        raise NotImplementedError
+
+    def _acceptable(self, state: TensorDict, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """[n] bool: may this sampled state start an episode?"""
+        raise NotImplementedError
+
+    def _observe(self, state: TensorDict) -> dict[str, torch.Tensor]:
+        """Per-agent ``observation``, ``adjacency``, ``neighbour_bins``; ``goal`` ([n] bool);
+        and the task's root metrics (each [n, 1]) of a batch of states."""
+        raise NotImplementedError
+
+    def _expert(self, state: TensorDict) -> torch.Tensor:
+        raise NotImplementedError
+
+    def _control(self, state: TensorDict, offsets: torch.Tensor) -> torch.Tensor:
+        return pd_control(offsets, state["velocities"], kp=self.kp, kd=self.kd)
+
+    def _observation_dim(self) -> int:
+        return self.num_bins
+
+    def _extra_specs(self) -> dict:
+        """Task-specific root observation specs (unbatched)."""
+        return {}
+
+    # ----- specs -------------------------------------------------------------------
+    def _make_specs(self) -> None:
+        k, p = self.num_agents, self.num_bins
+        agents = {
+            "observation": Bounded(0, k, shape=(k, self._observation_dim()), dtype=torch.float32),
+            "adjacency": Binary(n=k, shape=(k, k), dtype=torch.bool),
+            "neighbour_bins": Categorical(p + 1, shape=(k, k), dtype=torch.int64),
+        }
+        if self.expert_labels:
+            agents["expert_action"] = Categorical(p, shape=(k,), dtype=torch.int64)
+        state = {name: Unbounded(shape=(k, 2), dtype=torch.float32) for name in self._state_keys()}
+        self.full_observation_spec_unbatched = Composite(
+            agents=Composite(agents, shape=(k,)),
+            state=Composite(state),
+            step_count=Unbounded(shape=(1,), dtype=torch.int64),
+            **self._extra_specs(),
+        )
+        self.full_action_spec_unbatched = Composite(
+            agents=Composite(action=Categorical(p, shape=(k,), dtype=torch.int64), shape=(k,))
+        )
+        self.full_reward_spec_unbatched = Composite(
+            agents=Composite(reward=Unbounded(shape=(k, 1), dtype=torch.float32), shape=(k,))
+        )
+        self.full_done_spec_unbatched = Composite(
+            {name: Categorical(2, shape=(1,), dtype=torch.bool) for name in ("done", "terminated", "truncated")}
+        )
+
+    # ----- seeding and sampling ----------------------------------------------------
+    def _set_seed(self, seed: int | None) -> None:
+        self.rng = torch.Generator(device=self.device)
+        self.rng.manual_seed(int(seed) if seed is not None else torch.seed())
+
+    def _sample_valid(self, n: int) -> TensorDict:
+        """Rejection-sample ``n`` acceptable initial states."""
+        accepted = self._sample_states(n)
+        pending = torch.ones(n, dtype=torch.bool, device=self.device)
+        for _ in range(self.max_resample):
+            idx = pending.nonzero().squeeze(-1)
+            candidates = self._sample_states(len(idx))
+            ok = self._acceptable(candidates, self._observe(candidates))
+            accepted[idx[ok]] = candidates[ok]
+            pending[idx[ok]] = False
+            if not pending.any():
+                return accepted
+        raise RuntimeError(
+            f"no acceptable initial state after max_resample={self.max_resample} rounds; "
+            "increase disc_radius's density (a smaller disc_radius) or max_resample"
+        )
+
+    def _given_states(self, tensordict: TensorDictBase, rows: torch.Tensor) -> TensorDict:
+        """States passed to ``reset(td, set_state=True)``, validated."""
+        k = self.num_agents
+        out = {}
+        for name in self._state_keys():
+            key = (keys.STATE, name)
+            value = tensordict.get(key, None)
+            if value is None:
+                if name != "velocities":
+                    raise ValueError(f"reset(set_state=True) needs {key!r} in the tensordict")
+                value = torch.zeros(*self.batch_size, k, 2, device=self.device)
+            value = torch.as_tensor(value, dtype=torch.float32, device=self.device)
+            if value.shape != (*self.batch_size, k, 2):
+                raise ValueError(f"{key!r} must have shape {[*self.batch_size, k, 2]}, got {list(value.shape)}")
+            if not torch.isfinite(value).all():
+                raise ValueError(f"{key!r} contains NaN or inf")
+            out[name] = value[rows]
+        return TensorDict(out, batch_size=[len(rows)], device=self.device)
+
+    # ----- EnvBase API -------------------------------------------------------------
+    def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
+        b = self.batch_size[0]
+        reset = None if tensordict is None else tensordict.get(keys.RESET, None)
+        reset = (
+            torch.ones(b, dtype=torch.bool, device=self.device)
+            if reset is None or self._physics is None
+            else reset.reshape(b).to(self.device)
+        )
+        rows = reset.nonzero().squeeze(-1)
+        if kwargs.get("set_state") and tensordict is not None and keys.POSITIONS in tensordict.keys(True):
+            fresh = self._given_states(tensordict, rows)
+        else:
+            fresh = self._sample_valid(len(rows))
+        fresh["step_count"] = torch.zeros(len(rows), 1, dtype=torch.int64, device=self.device)
+        if self._physics is None:
+            self._physics = fresh
+        else:
+            physics = self._physics.clone()
+            physics[rows] = fresh
+            self._physics = physics
+        out = self._output(self._physics)
+        for name in ("done", "terminated", "truncated"):
+            out[name] = out[name] & ~reset.unsqueeze(-1)
+        out.exclude(keys.REWARD, inplace=True)
+        return out
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = self._checked_action(tensordict.get(keys.ACTION, None))
+        state = self._physics
+        offsets = self.action_centres[action]  # [B, K, 2]
+        force = clip_norm(self._control(state, offsets), self.u_max)
+        positions, velocities = double_integrator(
+            state["positions"], state["velocities"], force, dt=self.dt
+        )
+        physics = state.copy()  # shallow: the previous step's output keeps its tensors
+        physics.update(
+            {"positions": positions, "velocities": velocities, "step_count": state["step_count"] + 1}
+        )
+        self._physics = physics
+        return self._output(self._physics)
+
+    def _output(self, state: TensorDict) -> TensorDict:
+        obs = self._observe(state)
+        terminated = obs.pop("goal").unsqueeze(-1)  # [B, 1]
+        truncated = state["step_count"] >= self.horizon
+        k = self.num_agents
+        agents = {name: obs.pop(name) for name in ("observation", "adjacency", "neighbour_bins")}
+        agents["reward"] = torch.where(terminated, 0.0, -1.0).unsqueeze(-1).expand(-1, k, 1)
+        if self.expert_labels:
+            agents["expert_action"] = self._expert(state)
+        return TensorDict(
+            {
+                keys.AGENTS: TensorDict(agents, batch_size=[*self.batch_size, k], device=self.device),
+                keys.STATE: state.select(*self._state_keys()),
+                keys.STEP_COUNT: state["step_count"],
+                "done": terminated | truncated,
+                "terminated": terminated,
+                "truncated": truncated,
+                **obs,
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    def _checked_action(self, action: torch.Tensor | None) -> torch.Tensor:
+        key = keys.ACTION
+        expected = (*self.batch_size, self.num_agents)
+        if action is None:
+            raise ValueError(f"step() needs the action {key!r}")
+        if action.shape != expected:
+            raise ValueError(f"{key!r} must have shape {list(expected)}, got {list(action.shape)}")
+        if action.is_floating_point() or action.is_complex() or action.dtype == torch.bool:
+            raise ValueError(f"{key!r} must hold integer bin indices, got dtype {action.dtype}")
+        if ((action < 0) | (action >= self.num_bins)).any():
+            raise ValueError(
+                f"{key!r} must lie in [0, {self.num_bins}), got values in "
+                f"[{int(action.min())}, {int(action.max())}]"
+            )
+        return action.long()

@@ -1,0 +1,128 @@
+"""Particle assignment with limited visibility (paper section 5.2)."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDict
+from torchrl.data import Unbounded
+
+from swarm_rl.envs._base import SwarmEnv, _positive, sample_disc
+from swarm_rl.envs.dynamics import pd_control, repulsion
+from swarm_rl.envs.geometry import (
+    bin_counts,
+    is_connected,
+    masked_bins,
+    radial_bins,
+    relative_positions,
+    squared_norm,
+    visibility,
+)
+from swarm_rl.experts.laws import assignment_expert
+
+
+class ParticleAssignmentEnv(SwarmEnv):
+    """``K >= 1`` agents must cover ``K`` targets: the episode terminates when every target
+    has an agent closer than ``eps`` (``t_PA`` is the step at which that first happens).
+
+    Observation of agent ``i`` (``3P`` counts): visible agents, visible covered targets and
+    visible uncovered targets in each of its ``P`` bins. Agents repel each other inside
+    ``safety_radius`` (potential field on top of the PD controller). Agents and targets are
+    drawn from two discs of the same radius, the targets' centred ``target_offset`` disc
+    radii away in a random direction; a start needs both visibility graphs connected, at
+    least one agent seeing a target, and some target uncovered.
+
+    Keyword Args:
+        eps: cover radius (default 0.35, above the radius within which the nearest action
+            to a target is "hold", so an agent that stops at its target covers it).
+        safety_radius: range of the repulsive potential field (default 0.15).
+        repulsion_gain: largest repulsive force (default 3.0).
+        target_offset: distance between the two discs' centres, in disc radii (default 1.0).
+        **kwargs: see :class:`~swarm_rl.envs._base.SwarmEnv`.
+    """
+
+    task = "particle_assignment"
+    min_agents = 1
+
+    def __init__(
+        self,
+        *,
+        num_agents: int,
+        eps: float = 0.35,
+        safety_radius: float = 0.15,
+        repulsion_gain: float = 3.0,
+        target_offset: float = 1.0,
+        **kwargs,
+    ):
+        self.eps = _positive("eps", eps)
+        self.safety_radius = _positive("safety_radius", safety_radius)
+        self.repulsion_gain = _positive("repulsion_gain", repulsion_gain)
+        if not (isinstance(target_offset, (int, float)) and target_offset >= 0):
+            raise ValueError(f"target_offset must be a number >= 0, got {target_offset!r}")
+        self.target_offset = float(target_offset)
+        super().__init__(num_agents=num_agents, **kwargs)
+
+    def _state_keys(self) -> tuple[str, ...]:
+        return ("positions", "velocities", "targets")
+
+    def _observation_dim(self) -> int:
+        return 3 * self.num_bins
+
+    def _extra_specs(self) -> dict:
+        return {"num_covered": Unbounded(shape=(1,), dtype=torch.int64)}
+
+    def _sample_states(self, n: int) -> TensorDict:
+        k, radius = self.num_agents, self.swarm_radius
+        positions = sample_disc((n, k), radius, self.rng, self.device)
+        angle = 2 * math.pi * torch.rand(n, 1, generator=self.rng, device=self.device)
+        shift = self.target_offset * radius * torch.cat([angle.cos(), angle.sin()], dim=-1)
+        targets = sample_disc((n, k), radius, self.rng, self.device) + shift.unsqueeze(-2)
+        return TensorDict(
+            {"positions": positions, "velocities": torch.zeros_like(positions), "targets": targets},
+            batch_size=[n],
+            device=self.device,
+        )
+
+    def _acceptable(self, state, obs) -> torch.Tensor:
+        targets = state["targets"]
+        target_graph = visibility(squared_norm(relative_positions(targets)), self.d_lim, exclude_self=True)
+        sees_target = obs["observation"][..., self.num_bins :].sum((-2, -1)) > 0
+        return (
+            is_connected(obs["adjacency"]) & is_connected(target_graph) & sees_target & ~obs["goal"]
+        )
+
+    def _observe(self, state: TensorDict) -> dict[str, torch.Tensor]:
+        p = self.num_bins
+        rel = relative_positions(state["positions"])  # [B, K, K, 2]
+        sq = squared_norm(rel)
+        adjacency = visibility(sq, self.d_lim, exclude_self=True)
+        bins = radial_bins(rel, r_in=self.r_in, num_sectors=self.num_sectors, squared_distances=sq)
+        neighbour_bins = masked_bins(bins, adjacency, p)
+
+        rel_t = relative_positions(state["positions"], state["targets"])  # [B, K, M, 2]
+        sq_t = squared_norm(rel_t)  # [B, K, M]
+        covered = (sq_t < self.eps * self.eps).any(-2)  # [B, M]
+        seen = visibility(sq_t, self.d_lim, exclude_self=False)
+        target_bins = radial_bins(rel_t, r_in=self.r_in, num_sectors=self.num_sectors, squared_distances=sq_t)
+        covered_bins = masked_bins(target_bins, seen & covered.unsqueeze(-2), p)
+        uncovered_bins = masked_bins(target_bins, seen & ~covered.unsqueeze(-2), p)
+        observation = torch.cat(
+            [bin_counts(b, p) for b in (neighbour_bins, covered_bins, uncovered_bins)], dim=-1
+        )
+        return {
+            "observation": observation,
+            "adjacency": adjacency,
+            "neighbour_bins": neighbour_bins,
+            "num_covered": covered.sum(-1, keepdim=True),
+            "goal": covered.all(-1),
+        }
+
+    def _control(self, state: TensorDict, offsets: torch.Tensor) -> torch.Tensor:
+        pd = pd_control(offsets, state["velocities"], kp=self.kp, kd=self.kd)
+        return pd + repulsion(
+            state["positions"], safety_radius=self.safety_radius, gain=self.repulsion_gain
+        )
+
+    def _expert(self, state: TensorDict) -> torch.Tensor:
+        return assignment_expert(state["positions"], state["targets"], self.action_centres)

@@ -1,0 +1,75 @@
+"""Rendezvous with limited visibility (paper section 5.1)."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict
+from torchrl.data import Unbounded
+
+from swarm_rl.envs._base import SwarmEnv, sample_disc
+from swarm_rl.envs.geometry import (
+    bin_counts,
+    is_connected,
+    masked_bins,
+    radial_bins,
+    relative_positions,
+    squared_norm,
+    visibility,
+)
+from swarm_rl.experts.laws import rendezvous_expert
+
+
+class RendezvousEnv(SwarmEnv):
+    """``K >= 2`` agents must gather: the episode terminates when the swarm diameter is
+    at most ``eps`` (``t_RV`` is the step at which that first happens).
+
+    Observation of agent ``i``: the number of visible neighbours in each of its ``P`` bins.
+    Initial states are uniform in a disc (same density for every ``K``), with a connected
+    visibility graph and a diameter above ``eps``; others are resampled.
+
+    Keyword Args:
+        eps: rendezvous tolerance on the diameter (default 0.7).
+        **kwargs: see :class:`~swarm_rl.envs._base.SwarmEnv`.
+    """
+
+    task = "rendezvous"
+    min_agents = 2
+
+    def __init__(self, *, num_agents: int, eps: float = 0.7, **kwargs):
+        if not (isinstance(eps, (int, float)) and eps > 0):
+            raise ValueError(f"eps must be a positive number, got {eps!r}")
+        self.eps = float(eps)
+        super().__init__(num_agents=num_agents, **kwargs)
+
+    def _extra_specs(self) -> dict:
+        return {"diameter": Unbounded(shape=(1,), dtype=torch.float32)}
+
+    def _sample_states(self, n: int) -> TensorDict:
+        k = self.num_agents
+        positions = sample_disc((n, k), self.swarm_radius, self.rng, self.device)
+        return TensorDict(
+            {"positions": positions, "velocities": torch.zeros_like(positions)},
+            batch_size=[n],
+            device=self.device,
+        )
+
+    def _acceptable(self, state, obs) -> torch.Tensor:
+        return is_connected(obs["adjacency"]) & ~obs["goal"]
+
+    def _observe(self, state: TensorDict) -> dict[str, torch.Tensor]:
+        rel = relative_positions(state["positions"])  # [B, K, K, 2]
+        sq = squared_norm(rel)  # [B, K, K]
+        adjacency = visibility(sq, self.d_lim, exclude_self=True)
+        bins = radial_bins(rel, r_in=self.r_in, num_sectors=self.num_sectors, squared_distances=sq)
+        neighbour_bins = masked_bins(bins, adjacency, self.num_bins)
+        diameter = sq.flatten(-2).amax(-1).sqrt()  # [B]
+        return {
+            "observation": bin_counts(neighbour_bins, self.num_bins),
+            "adjacency": adjacency,
+            "neighbour_bins": neighbour_bins,
+            "diameter": diameter.unsqueeze(-1),
+            "goal": diameter <= self.eps,
+        }
+
+    def _expert(self, state: TensorDict) -> torch.Tensor:
+        return rendezvous_expert(state["positions"], self.action_centres)

@@ -1,0 +1,110 @@
+"""Measure policies on a task across swarm sizes, with paired initial states."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+import torch
+from tqdm.auto import tqdm
+
+from swarm_rl.envs import make_env
+from swarm_rl.evaluation.episodes import run_episodes
+
+COLUMNS = (
+    "task", "policy", "num_agents", "trials", "successes", "convergence_rate",
+    "mean_time", "std_time", "median_time", "ci95_time",
+)
+
+
+def summarize(times: torch.Tensor) -> dict[str, float | int]:
+    """Statistics of one (task, policy, K) cell; failures (NaN) count against the
+    convergence rate (in percent) and are excluded from the time statistics (in steps)."""
+    ok = times[~times.isnan()].double()
+    n = len(ok)
+    std = ok.std().item() if n > 1 else (0.0 if n == 1 else math.nan)
+    return {
+        "trials": len(times),
+        "successes": n,
+        "convergence_rate": 100.0 * n / len(times),
+        "mean_time": ok.mean().item() if n else math.nan,
+        "std_time": std,
+        "median_time": ok.median().item() if n else math.nan,
+        "ci95_time": 1.96 * std / math.sqrt(n) if n > 1 else math.nan,
+    }
+
+
+def evaluate(
+    *,
+    task: str = "rendezvous",
+    policies: Sequence[str] = ("centralized", "circumcenter", "averaging"),
+    agents: Iterable[int] = (10, 20, 50, 100),
+    trials: int = 25,
+    seed: int = 0,
+    env_kwargs: dict | None = None,
+    make_policy=None,
+    progress: bool = True,
+) -> list[dict]:
+    """One row per (policy, K): every policy starts from the same ``trials`` initial
+    states for a given ``K`` (the environment is rebuilt with the same seed).
+
+    Args:
+        task: ``rendezvous`` or ``particle_assignment``.
+        policies: names understood by ``make_policy(name, env)``.
+        agents: swarm sizes ``K``.
+        trials: episodes per cell, simulated as one batch.
+        seed: seed of the initial states.
+        env_kwargs: further task parameters passed to the environment.
+        make_policy: policy factory (defaults to :func:`swarm_rl.experts.make_policy`).
+        progress: show a progress bar.
+    """
+    if make_policy is None:
+        from swarm_rl.experts import make_policy
+    if not isinstance(trials, int) or trials < 1:
+        raise ValueError(f"trials must be an integer >= 1, got {trials!r}")
+    agents = list(agents)
+    cells = [(k, name) for k in agents for name in policies]
+    rows = []
+    bar = tqdm(cells, desc="evaluate", disable=not progress, unit="cell")
+    for k, name in bar:
+        bar.set_postfix_str(f"{name} K={k}")
+        env = make_env(task, num_agents=k, batch_size=[trials], seed=seed, expert_labels=False,
+                       **(env_kwargs or {}))
+        policy = make_policy(name, env)
+        episodes = run_episodes(env, policy)
+        rows.append({"task": task, "policy": name, "num_agents": k, **summarize(episodes.times)})
+    return rows
+
+
+def write_results(rows: list[dict], out_dir: str | Path, *, plot: bool = True) -> dict[str, Path]:
+    """``results.csv``, ``results.json`` and (with ``plot``) ``results.png`` in ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"csv": out / "results.csv", "json": out / "results.json"}
+    with open(paths["csv"], "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=COLUMNS)
+        writer.writeheader()
+        writer.writerows({c: row[c] for c in COLUMNS} for row in rows)
+    paths["json"].write_text(json.dumps(rows, indent=2, allow_nan=True) + "\n")
+    if plot:
+        from swarm_rl.evaluation.plots import plot_results
+
+        paths["png"] = plot_results(rows, out / "results.png")
+    return paths
+
+
+def format_table(rows: list[dict]) -> str:
+    """A Markdown table of the rows (times in steps, convergence rate in percent)."""
+    lines = [
+        "| task | policy | K | trials | CR % | mean t | std t |",
+        "|---|---|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['task']} | {r['policy']} | {r['num_agents']} | {r['trials']} | "
+            f"{r['convergence_rate']:.0f} | {r['mean_time']:.1f} | {r['std_time']:.1f} |"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,37 @@
+"""Figures of evaluation results."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+def plot_results(rows: list[dict], path: str | Path) -> Path:
+    """Mean time (successful trials, error bar = std) and convergence rate against K."""
+    fig, (ax_t, ax_cr) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    tasks = sorted({r["task"] for r in rows})
+    for task in tasks:
+        for name in dict.fromkeys(r["policy"] for r in rows if r["task"] == task):
+            cell = sorted((r for r in rows if r["task"] == task and r["policy"] == name),
+                          key=lambda r: r["num_agents"])
+            k = [r["num_agents"] for r in cell]
+            label = name if len(tasks) == 1 else f"{task}: {name}"
+            ax_t.errorbar(k, [r["mean_time"] for r in cell], yerr=[r["std_time"] for r in cell],
+                          marker="o", capsize=3, label=label)
+            ax_cr.plot(k, [r["convergence_rate"] for r in cell], marker="o", label=label)
+    time_name = "t_RV" if tasks == ["rendezvous"] else "t_PA" if tasks == ["particle_assignment"] else "time"
+    ax_t.set(xlabel="number of agents K", ylabel=f"{time_name} [steps] (successful trials)",
+             xscale="log", title="completion time")
+    ax_cr.set(xlabel="number of agents K", ylabel="convergence rate [%]", xscale="log",
+              ylim=(-5, 105), title="convergence rate")
+    for ax in (ax_t, ax_cr):
+        ax.grid(alpha=0.3)
+        ax.legend()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

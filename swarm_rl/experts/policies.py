@@ -1,0 +1,65 @@
+"""Control laws wrapped as TorchRL policies, and the registry of policies by name."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from swarm_rl import keys
+from swarm_rl.experts.laws import (
+    assignment_expert,
+    averaging_law,
+    circumcenter_law,
+    rendezvous_expert,
+)
+
+
+class LawPolicy(TensorDictModuleBase):
+    """A pure control law as a policy: reads ``in_keys``, writes ``("agents", "action")``.
+
+    The law is called as ``law(*[td[k] for k in in_keys], centres)``; the in-keys say what
+    the law is allowed to read (the distributed laws read positions only through the
+    adjacency of each agent).
+    """
+
+    def __init__(self, law: Callable[..., torch.Tensor], in_keys: Sequence, *, centres: torch.Tensor, name: str):
+        super().__init__()
+        self.law = law
+        self.name = name
+        self.in_keys = list(in_keys)
+        self.out_keys = [keys.ACTION]
+        self.register_buffer("centres", centres.clone())
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = self.law(*(tensordict.get(key) for key in self.in_keys), self.centres)
+        tensordict.set(keys.ACTION, action)
+        return tensordict
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(name={self.name!r}, in_keys={self.in_keys})"
+
+
+POLICIES: dict[str, dict[str, tuple[Callable, tuple]]] = {
+    "rendezvous": {
+        "centralized": (rendezvous_expert, (keys.POSITIONS,)),
+        "circumcenter": (circumcenter_law, (keys.POSITIONS, keys.ADJACENCY)),
+        "averaging": (averaging_law, (keys.POSITIONS, keys.ADJACENCY)),
+    },
+    "particle_assignment": {
+        "centralized": (assignment_expert, (keys.POSITIONS, keys.TARGETS)),
+    },
+}
+
+
+def make_policy(name: str, env) -> LawPolicy:
+    """The named policy for ``env``'s task (``env.task``), acting with its action centres."""
+    available = POLICIES[env.task]
+    if name not in available:
+        raise ValueError(
+            f"unknown policy {name!r} for task {env.task!r}; available: {', '.join(available)}"
+        )
+    law, in_keys = available[name]
+    return LawPolicy(law, in_keys, centres=env.action_centres, name=name)

@@ -1,0 +1,33 @@
+"""Every TensorDict key used by swarm-rl, defined once.
+
+Per-agent data lives under the group ``"agents"`` (TorchRL's multi-agent convention);
+global data (the state the centralized expert reads, episode metrics, done flags) lives
+at the root.
+"""
+
+AGENTS = "agents"
+
+# Per-agent entries, shape [*B, K, ...].
+OBSERVATION = (AGENTS, "observation")  # [*B, K, P] bin counts (PA: [*B, K, 3P])
+ACTION = (AGENTS, "action")  # [*B, K] index of the chosen action centre
+EXPERT_ACTION = (AGENTS, "expert_action")  # [*B, K] the centralized expert's label
+ADJACENCY = (AGENTS, "adjacency")  # [*B, K, K] bool, i sees j
+NEIGHBOUR_BINS = (AGENTS, "neighbour_bins")  # [*B, K, K] bin of j in i's view, P = none
+MESSAGE = (AGENTS, "message")  # recurrent message state (primed by the policy)
+REWARD = (AGENTS, "reward")  # [*B, K, 1]
+
+# Global state for the expert (and, later, centralized critics).
+STATE = "state"
+POSITIONS = (STATE, "positions")  # [*B, K, 2]
+VELOCITIES = (STATE, "velocities")  # [*B, K, 2]
+TARGETS = (STATE, "targets")  # [*B, K, 2] (particle assignment only)
+
+# Episode bookkeeping and metrics.
+STEP_COUNT = "step_count"  # [*B, 1] steps taken since the last reset
+DIAMETER = "diameter"  # [*B, 1] largest pairwise distance (rendezvous)
+NUM_COVERED = "num_covered"  # [*B, 1] targets with an agent within eps (assignment)
+
+DONE = "done"
+TERMINATED = "terminated"
+TRUNCATED = "truncated"
+RESET = "_reset"
