@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import torch
 
-from swarm_rl.envs.geometry import relative_positions, safe_norm
+from swarm_rl.envs.geometry import safe_norm
 
 
 def pd_control(offset: torch.Tensor, velocity: torch.Tensor, *, kp: float, kd: float) -> torch.Tensor:
@@ -31,12 +31,18 @@ def repulsion(positions: torch.Tensor, *, safety_radius: float, gain: float) -> 
 
     positions [*B, K, 2] -> [*B, K, 2]
     """
-    away = -relative_positions(positions)  # [*B, K, K, 2] s_i - s_j
-    distance = safe_norm(away)  # [*B, K, K]
-    active = (distance > 0) & (distance < safety_radius)
-    magnitude = torch.where(active, gain * (1 - distance / safety_radius), 0.0)
-    unit = away / torch.where(active, distance, 1.0).unsqueeze(-1)
-    return (magnitude.unsqueeze(-1) * unit).sum(-2)
+    x, y = positions[..., 0], positions[..., 1]
+    dx = x.unsqueeze(-1) - x.unsqueeze(-2)  # [*B, K, K] s_i - s_j
+    dy = y.unsqueeze(-1) - y.unsqueeze(-2)
+    d2 = dx * dx + dy * dy
+    active = (d2 < safety_radius * safety_radius) & (d2 > 0)
+    edges = active.reshape(-1).nonzero().squeeze(-1)  # [E] flat (i, j) pairs, usually few
+    ex, ey = dx.reshape(-1).index_select(0, edges), dy.reshape(-1).index_select(0, edges)
+    distance = (ex * ex + ey * ey).sqrt()
+    scale = gain * (safety_radius - distance) / (safety_radius * distance)  # per unit offset
+    force = torch.zeros(positions.numel() // 2, 2, dtype=positions.dtype, device=positions.device)
+    force.index_add_(0, edges.div(d2.shape[-1], rounding_mode="floor"), torch.stack([scale * ex, scale * ey], -1))
+    return force.view(positions.shape)
 
 
 def double_integrator(

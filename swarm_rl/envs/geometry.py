@@ -10,6 +10,7 @@ sectors of the ring ``r_in <= r <= d_lim``, sector ``k`` centred on the angle
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 
@@ -26,6 +27,17 @@ def relative_positions(origins: torch.Tensor, points: torch.Tensor | None = None
     """
     points = origins if points is None else points
     return points.unsqueeze(-3) - origins.unsqueeze(-2)
+
+
+def pairwise_squared_distances(origins: torch.Tensor, points: torch.Tensor | None = None) -> torch.Tensor:
+    """``||points[j] - origins[i]||^2``, computed on contiguous components.
+
+    origins [*B, K, 2], points [*B, M, 2] (default: origins) -> [*B, K, M]
+    """
+    points = origins if points is None else points
+    dx = points[..., 0].unsqueeze(-2) - origins[..., 0].unsqueeze(-1)
+    dy = points[..., 1].unsqueeze(-2) - origins[..., 1].unsqueeze(-1)
+    return dx * dx + dy * dy
 
 
 def squared_norm(vectors: torch.Tensor) -> torch.Tensor:
@@ -47,30 +59,77 @@ def visibility(squared_distances: torch.Tensor, d_lim: float, *, exclude_self: b
     """
     visible = squared_distances <= d_lim * d_lim
     if exclude_self:
-        eye = torch.eye(visible.shape[-1], dtype=torch.bool, device=visible.device)
-        visible = visible & ~eye
+        visible.diagonal(dim1=-2, dim2=-1).fill_(False)  # visible is a fresh tensor
     return visible
 
 
-def radial_bins(
-    relative: torch.Tensor,
+def _bin_index(dx: torch.Tensor, dy: torch.Tensor, sq: torch.Tensor, r_in: float, num_sectors: int) -> torch.Tensor:
+    """The bin rule on components (any equal shapes): 0 inside ``r_in``, else 1 + sector."""
+    turns = torch.atan2(dy, dx) * (num_sectors / (2 * math.pi)) + 0.5  # atan2(0, 0) = 0, no NaN
+    turns = torch.where(turns < 0, turns + num_sectors, turns)  # in [0, num_sectors)
+    sector = turns.long().clamp_(max=num_sectors - 1)  # clamp: angle = pi with one sector
+    return torch.where(sq < r_in * r_in, 0, sector + 1)
+
+
+def radial_bins(relative: torch.Tensor, *, r_in: float, num_sectors: int) -> torch.Tensor:
+    """Bin of every relative vector, ignoring the visibility limit.
+
+    relative [..., 2] -> [...] int64 in ``0 .. P-1``
+    """
+    dx, dy = relative[..., 0], relative[..., 1]
+    return _bin_index(dx, dy, dx * dx + dy * dy, r_in, num_sectors)
+
+
+class BinnedView(NamedTuple):
+    """What every origin sees of a point set (see :func:`visible_bins`)."""
+
+    squared_distances: torch.Tensor  # [*B, K, M]
+    visible: torch.Tensor  # [*B, K, M] bool
+    bins: torch.Tensor  # [*B, K, M] int64, P where not visible
+    counts: torch.Tensor  # [*B, K, G * P] float32, visible points per (group, bin)
+
+
+def visible_bins(
+    origins: torch.Tensor,
+    points: torch.Tensor | None = None,
     *,
+    d_lim: float,
     r_in: float,
     num_sectors: int,
     squared_distances: torch.Tensor | None = None,
-) -> torch.Tensor:
-    """Bin of every relative vector, ignoring the visibility limit.
+    groups: torch.Tensor | None = None,
+    num_groups: int = 1,
+) -> BinnedView:
+    """Distances, visibility, bins and per-bin counts of ``points`` seen from every origin.
 
-    relative [*B, K, M, 2] (and its squared norms [*B, K, M], if already computed)
-    -> [*B, K, M] int64 in ``0 .. P-1``
+    With ``points=None`` this is the agents' own neighbour graph (``j != i``). Only the
+    squared distances are dense; the bin rule runs on the visible pairs (an edge list),
+    which is what makes large swarms cheap, and is scattered back to dense tensors.
+    ``groups`` ([*B, M] int64 in ``0 .. num_groups-1``) splits the counts, group ``g``
+    filling ``counts[..., g*P:(g+1)*P]``.
+
+    origins [*B, K, 2], points [*B, M, 2] (squared_distances [*B, K, M] if already known)
+    -> :class:`BinnedView`
     """
-    if squared_distances is None:
-        squared_distances = squared_norm(relative)
-    inner = squared_distances < r_in * r_in
-    angle = torch.atan2(relative[..., 1], relative[..., 0])  # atan2(0, 0) = 0, no NaN
-    width = 2 * math.pi / num_sectors
-    sector = torch.floor(angle / width + 0.5).long().remainder(num_sectors)
-    return torch.where(inner, 0, sector + 1)
+    exclude_self = points is None
+    points = origins if points is None else points
+    sq = pairwise_squared_distances(origins, points) if squared_distances is None else squared_distances
+    visible = visibility(sq, d_lim, exclude_self=exclude_self)
+    k, m, p = visible.shape[-2], visible.shape[-1], 1 + num_sectors
+    edges = visible.reshape(-1).nonzero().squeeze(-1)  # [E] flat indices of visible pairs
+    row = edges.div(m, rounding_mode="floor")  # flat (batch, origin) index
+    col = row.div(k, rounding_mode="floor") * m + (edges - row * m)  # flat (batch, point) index
+    seen, origin = points.reshape(-1, 2).index_select(0, col), origins.reshape(-1, 2).index_select(0, row)
+    ex, ey = seen[:, 0] - origin[:, 0], seen[:, 1] - origin[:, 1]
+    edge_bins = _bin_index(ex, ey, ex * ex + ey * ey, r_in, num_sectors)  # [E]
+    bins = torch.full(visible.shape, p, dtype=torch.int64, device=visible.device)
+    bins.view(-1).index_copy_(0, edges, edge_bins)
+
+    channel = edge_bins if groups is None else edge_bins + p * groups.reshape(-1).index_select(0, col)
+    width = num_groups * p
+    counts = torch.bincount(row * width + channel, minlength=visible[..., 0].numel() * width)
+    counts = counts.to(torch.float32).view(*visible.shape[:-1], width)
+    return BinnedView(sq, visible, bins, counts)
 
 
 def masked_bins(bins: torch.Tensor, visible: torch.Tensor, num_bins: int) -> torch.Tensor:
@@ -85,7 +144,7 @@ def bin_counts(neighbour_bins: torch.Tensor, num_bins: int) -> torch.Tensor:
     """
     shape = (*neighbour_bins.shape[:-1], num_bins + 1)
     counts = torch.zeros(shape, dtype=torch.float32, device=neighbour_bins.device)
-    ones = torch.ones(neighbour_bins.shape, dtype=torch.float32, device=neighbour_bins.device)
+    ones = torch.ones((), dtype=torch.float32, device=neighbour_bins.device).expand(neighbour_bins.shape)
     return counts.scatter_add_(-1, neighbour_bins, ones)[..., :num_bins]
 
 

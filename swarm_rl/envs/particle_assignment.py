@@ -10,15 +10,7 @@ from torchrl.data import Unbounded
 
 from swarm_rl.envs._base import SwarmEnv, _positive, sample_disc
 from swarm_rl.envs.dynamics import pd_control, repulsion
-from swarm_rl.envs.geometry import (
-    bin_counts,
-    is_connected,
-    masked_bins,
-    radial_bins,
-    relative_positions,
-    squared_norm,
-    visibility,
-)
+from swarm_rl.envs.geometry import is_connected, pairwise_squared_distances, visibility, visible_bins
 from swarm_rl.experts.laws import assignment_expert
 
 
@@ -86,34 +78,25 @@ class ParticleAssignmentEnv(SwarmEnv):
 
     def _acceptable(self, state, obs) -> torch.Tensor:
         targets = state["targets"]
-        target_graph = visibility(squared_norm(relative_positions(targets)), self.d_lim, exclude_self=True)
+        target_graph = visibility(pairwise_squared_distances(targets), self.d_lim, exclude_self=True)
         sees_target = obs["observation"][..., self.num_bins :].sum((-2, -1)) > 0
         return (
             is_connected(obs["adjacency"]) & is_connected(target_graph) & sees_target & ~obs["goal"]
         )
 
     def _observe(self, state: TensorDict) -> dict[str, torch.Tensor]:
-        p = self.num_bins
-        rel = relative_positions(state["positions"])  # [B, K, K, 2]
-        sq = squared_norm(rel)
-        adjacency = visibility(sq, self.d_lim, exclude_self=True)
-        bins = radial_bins(rel, r_in=self.r_in, num_sectors=self.num_sectors, squared_distances=sq)
-        neighbour_bins = masked_bins(bins, adjacency, p)
-
-        rel_t = relative_positions(state["positions"], state["targets"])  # [B, K, M, 2]
-        sq_t = squared_norm(rel_t)  # [B, K, M]
+        geometry = {"d_lim": self.d_lim, "r_in": self.r_in, "num_sectors": self.num_sectors}
+        agents = visible_bins(state["positions"], **geometry)  # [B, K, K] graph, [B, K, P] counts
+        sq_t = pairwise_squared_distances(state["positions"], state["targets"])  # [B, K, M]
         covered = (sq_t < self.eps * self.eps).any(-2)  # [B, M]
-        seen = visibility(sq_t, self.d_lim, exclude_self=False)
-        target_bins = radial_bins(rel_t, r_in=self.r_in, num_sectors=self.num_sectors, squared_distances=sq_t)
-        covered_bins = masked_bins(target_bins, seen & covered.unsqueeze(-2), p)
-        uncovered_bins = masked_bins(target_bins, seen & ~covered.unsqueeze(-2), p)
-        observation = torch.cat(
-            [bin_counts(b, p) for b in (neighbour_bins, covered_bins, uncovered_bins)], dim=-1
-        )
+        targets = visible_bins(
+            state["positions"], state["targets"], **geometry, squared_distances=sq_t,
+            groups=(~covered).long(), num_groups=2,
+        )  # counts [B, K, 2P]: covered targets per bin, then uncovered ones
         return {
-            "observation": observation,
-            "adjacency": adjacency,
-            "neighbour_bins": neighbour_bins,
+            "observation": torch.cat([agents.counts, targets.counts], dim=-1),
+            "adjacency": agents.visible,
+            "neighbour_bins": agents.bins,
             "num_covered": covered.sum(-1, keepdim=True),
             "goal": covered.all(-1),
         }

@@ -7,15 +7,7 @@ from tensordict import TensorDict
 from torchrl.data import Unbounded
 
 from swarm_rl.envs._base import SwarmEnv, sample_disc
-from swarm_rl.envs.geometry import (
-    bin_counts,
-    is_connected,
-    masked_bins,
-    radial_bins,
-    relative_positions,
-    squared_norm,
-    visibility,
-)
+from swarm_rl.envs.geometry import is_connected, visible_bins
 from swarm_rl.experts.laws import rendezvous_expert
 
 
@@ -57,16 +49,14 @@ class RendezvousEnv(SwarmEnv):
         return is_connected(obs["adjacency"]) & ~obs["goal"]
 
     def _observe(self, state: TensorDict) -> dict[str, torch.Tensor]:
-        rel = relative_positions(state["positions"])  # [B, K, K, 2]
-        sq = squared_norm(rel)  # [B, K, K]
-        adjacency = visibility(sq, self.d_lim, exclude_self=True)
-        bins = radial_bins(rel, r_in=self.r_in, num_sectors=self.num_sectors, squared_distances=sq)
-        neighbour_bins = masked_bins(bins, adjacency, self.num_bins)
-        diameter = sq.flatten(-2).amax(-1).sqrt()  # [B]
+        view = visible_bins(
+            state["positions"], d_lim=self.d_lim, r_in=self.r_in, num_sectors=self.num_sectors
+        )
+        diameter = view.squared_distances.flatten(-2).amax(-1).sqrt()  # [B]
         return {
-            "observation": bin_counts(neighbour_bins, self.num_bins),
-            "adjacency": adjacency,
-            "neighbour_bins": neighbour_bins,
+            "observation": view.counts,  # [B, K, P]
+            "adjacency": view.visible,  # [B, K, K]
+            "neighbour_bins": view.bins,  # [B, K, K]
             "diameter": diameter.unsqueeze(-1),
             "goal": diameter <= self.eps,
         }
