@@ -1,4 +1,4 @@
-"""Command line: ``swarm-rl evaluate`` and ``swarm-rl render``."""
+"""Command line: ``swarm-rl train``, ``swarm-rl evaluate`` and ``swarm-rl render``."""
 
 from __future__ import annotations
 
@@ -57,6 +57,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="swarm-rl", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
+    tr = sub.add_parser("train", help="imitate the centralized expert (DAgger, truncated BPTT)")
+    tr.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
+                    help="config overrides, e.g. task=particle_assignment comm_size=2 seed=3 "
+                         "(defaults: swarm_rl/configs/<task>.yaml)")
+    tr.add_argument("--resume", action="store_true",
+                    help="continue the run in logger.out_dir from its last checkpoint")
+    tr.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
     ev = sub.add_parser("evaluate", help="compare policies across swarm sizes")
     _common(ev)
     ev.add_argument("--policies", help="comma-separated policy names "
@@ -78,6 +86,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _train(args) -> None:
+    from swarm_rl.trainers.config import load_config
+    from swarm_rl.trainers.dagger import train
+
+    cfg = load_config(args.overrides)
+    torch.set_num_threads(cfg.train.threads)
+    train(cfg, resume=args.resume, progress=not args.no_progress)
+
+
 def _evaluate(args) -> None:
     from swarm_rl.evaluation import evaluate, format_table, write_results
 
@@ -95,11 +112,11 @@ def _render(args) -> None:
     from swarm_rl.envs import make_env
     from swarm_rl.evaluation import run_episodes
     from swarm_rl.evaluation.render import save_animation, save_frames
-    from swarm_rl.experts import make_policy
+    from swarm_rl.evaluation.policies import resolve_policy
 
     env = make_env(args.task, num_agents=args.agents, batch_size=[1], seed=args.seed,
                    expert_labels=False, **env_options(args.task, args.env))
-    policy = make_policy(args.policy, env)
+    policy = resolve_policy(args.policy, env)
     episodes = run_episodes(env, policy, max_steps=args.max_steps, record=True)
     frames = episodes.frames
     last = len(frames) - 1
@@ -113,12 +130,12 @@ def _render(args) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.threads < 1:
+    if getattr(args, "threads", 1) < 1:
         print("swarm-rl: error: --threads must be >= 1", file=sys.stderr)
         return 2
-    torch.set_num_threads(args.threads)
+    torch.set_num_threads(getattr(args, "threads", 1))
     try:
-        {"evaluate": _evaluate, "render": _render}[args.command](args)
+        {"train": _train, "evaluate": _evaluate, "render": _render}[args.command](args)
     except ValueError as error:
         print(f"swarm-rl: error: {error}", file=sys.stderr)
         return 2

@@ -31,3 +31,7 @@ DONE = "done"
 TERMINATED = "terminated"
 TRUNCATED = "truncated"
 RESET = "_reset"
+
+# Learned policy.
+LOGITS = (AGENTS, "logits")  # [*B, K, P] action scores of the distributed policy
+IS_INIT = "is_init"  # [*B, 1] set by torchrl's InitTracker on the first step of an episode

@@ -149,6 +149,11 @@ class SwarmEnv(EnvBase):
     def _observation_dim(self) -> int:
         return self.num_bins
 
+    @property
+    def observation_dim(self) -> int:
+        """Length of one agent's observation."""
+        return self._observation_dim()
+
     def _extra_specs(self) -> dict:
         """Task-specific root observation specs (unbatched)."""
         return {}

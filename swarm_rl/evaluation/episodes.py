@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import torch
 from tensordict import TensorDict
-from torchrl.envs.utils import step_mdp
+from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from swarm_rl import keys
 
@@ -35,10 +35,12 @@ def _frame(td: TensorDict) -> TensorDict:
 
 
 @torch.no_grad()
+@set_exploration_type(ExplorationType.DETERMINISTIC)
 def run_episodes(env, policy, *, max_steps: int | None = None, record: bool = False) -> Episodes:
     """Reset ``env`` once and step all its swarms with ``policy`` until every one reached
     its goal or ``max_steps`` (default: the env's horizon) ran out. Episodes that are done
     keep being simulated (their time is already recorded); no automatic reset happens.
+    Stochastic policies act deterministically (their most likely action).
     """
     max_steps = env.horizon if max_steps is None else max_steps
     td = env.reset()

@@ -58,11 +58,12 @@ def evaluate(
         trials: episodes per cell, simulated as one batch.
         seed: seed of the initial states.
         env_kwargs: further task parameters passed to the environment.
-        make_policy: policy factory (defaults to :func:`swarm_rl.experts.make_policy`).
+        make_policy: policy factory ``(name, env) -> policy`` (default: laws by name and
+            checkpoint files by path, :func:`swarm_rl.evaluation.policies.resolve_policy`).
         progress: show a progress bar.
     """
     if make_policy is None:
-        from swarm_rl.experts import make_policy
+        from swarm_rl.evaluation.policies import resolve_policy as make_policy
     if not isinstance(trials, int) or trials < 1:
         raise ValueError(f"trials must be an integer >= 1, got {trials!r}")
     agents = list(agents)

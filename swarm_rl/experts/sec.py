@@ -122,7 +122,7 @@ def smallest_enclosing_circle(
         first = present.long().argmax(-1)
         d2 = torch.where(present, _squared_distance(xd, xd[rows, first]), -torch.inf)
         second = d2.argmax(-1)
-        atol = _ATOL * (1 + d2.amax(-1))
+        atol = _ATOL * d2.amax(-1) + 1e-300  # relative to the set's squared extent
         support = torch.stack([first, second, second], dim=-1)  # [S, 3]
         centre, r2 = _diameter_circles(xd[rows, first], xd[rows, second])
         for _ in range(max_iterations or 50 + 4 * n):

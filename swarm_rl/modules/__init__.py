@@ -1,0 +1,12 @@
+"""The learned distributed policy: routing, network, TensorDict wrappers, MSMANN unroll."""
+
+from swarm_rl.modules.policy import (
+    DistributedPolicyNet,
+    MessagePassingModule,
+    make_actor,
+    make_primer,
+)
+from swarm_rl.modules.routing import route
+from swarm_rl.modules.unroll import unroll
+
+__all__ = ["route", "DistributedPolicyNet", "MessagePassingModule", "make_actor", "make_primer", "unroll"]

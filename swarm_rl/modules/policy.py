@@ -1,0 +1,158 @@
+"""The distributed policy pi_d: one network shared by every agent, messages as state.
+
+``DistributedPolicyNet`` is a plain ``nn.Module`` on per-agent tensors (any number of
+agents, any batch shape). ``MessagePassingModule`` wraps it for TensorDicts: it reads the
+observation, the inflow of messages (recurrent state ``("agents", "message")``, zeroed on
+the first step of an episode through ``"is_init"``) and the neighbour bins, and writes the
+logits and the next step's inflow. ``make_actor`` adds the categorical action;
+``make_primer`` the ``TensorDictPrimer`` that creates the message state at reset.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch import nn
+from torchrl.data import Composite, Unbounded
+from torchrl.envs import TensorDictPrimer
+from torchrl.modules import MLP, ProbabilisticActor
+
+from swarm_rl import keys
+from swarm_rl.modules.routing import route
+
+AGGREGATES = {"sum": "sum", "concat": "mean"}  # how the inflow enters the net -> route's reduce
+INPUT_NORMS = ("normalized", "raw")
+
+
+class DistributedPolicyNet(nn.Module):
+    """``(observation, inflow) -> (logits over P actions, outflow [P, n])`` for one agent.
+
+    Keyword Args:
+        obs_dim: length of the observation (a multiple of ``num_bins``: one block of bin
+            counts per kind of thing seen).
+        num_bins: ``P``.
+        comm_size: message size ``n``; 0 is the policy without communication.
+        aggregate: ``"sum"`` (the inflow is the sum of the per-bin means, ``n`` values, the
+            paper's rendezvous variant) or ``"concat"`` (all ``P x n`` per-bin means).
+        hidden: widths of the hidden layers.
+        input_norm: ``"normalized"`` feeds, per block and bin, whether it is occupied and
+            the fraction of the block's count in it (generalises across K); ``"raw"`` feeds
+            the paper's counts.
+        self_messages: agents also receive their own bin-0 outflow.
+    """
+
+    def __init__(
+        self,
+        *,
+        obs_dim: int,
+        num_bins: int,
+        comm_size: int,
+        aggregate: str = "sum",
+        hidden: Sequence[int] = (32, 32),
+        input_norm: str = "normalized",
+        self_messages: bool = False,
+    ):
+        super().__init__()
+        if aggregate not in AGGREGATES:
+            raise ValueError(f"aggregate must be one of {sorted(AGGREGATES)}, got {aggregate!r}")
+        if input_norm not in INPUT_NORMS:
+            raise ValueError(f"input_norm must be one of {INPUT_NORMS}, got {input_norm!r}")
+        if obs_dim % num_bins:
+            raise ValueError(f"obs_dim ({obs_dim}) must be a multiple of num_bins ({num_bins})")
+        if comm_size < 0:
+            raise ValueError(f"comm_size must be >= 0, got {comm_size}")
+        self.obs_dim, self.num_bins, self.comm_size = obs_dim, num_bins, comm_size
+        self.aggregate, self.input_norm, self.self_messages = aggregate, input_norm, self_messages
+        self.hidden = tuple(hidden)
+        features = obs_dim * (2 if input_norm == "normalized" else 1)
+        inflow = comm_size * (1 if aggregate == "sum" else num_bins)
+        self.mlp = MLP(
+            in_features=features + inflow,
+            out_features=num_bins * (1 + comm_size),
+            num_cells=list(hidden),
+            activation_class=nn.ReLU,
+        )
+
+    @property
+    def inflow_shape(self) -> tuple[int, ...]:
+        """Per-agent shape of the recurrent message state."""
+        return (self.comm_size,) if self.aggregate == "sum" else (self.num_bins, self.comm_size)
+
+    def config(self) -> dict:
+        """Everything needed to rebuild this network (stored in checkpoints)."""
+        return {
+            "obs_dim": self.obs_dim, "num_bins": self.num_bins, "comm_size": self.comm_size,
+            "aggregate": self.aggregate, "hidden": list(self.hidden), "input_norm": self.input_norm,
+            "self_messages": self.self_messages,
+        }
+
+    def features(self, observation: torch.Tensor) -> torch.Tensor:
+        if self.input_norm == "raw":
+            return observation
+        blocks = observation.unflatten(-1, (-1, self.num_bins))  # [..., blocks, P]
+        fraction = blocks / blocks.sum(-1, keepdim=True).clamp_min(1)
+        return torch.cat([(blocks > 0).to(observation.dtype), fraction], dim=-1).flatten(-2)
+
+    def forward(self, observation: torch.Tensor, inflow: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """observation [..., obs_dim], inflow [..., *inflow_shape] ->
+        logits [..., P], outflow [..., P, n] (in [-1, 1])"""
+        x = torch.cat([self.features(observation), inflow.flatten(observation.ndim - 1)], dim=-1)
+        y = self.mlp(x)
+        logits = y[..., : self.num_bins]
+        outflow = torch.tanh(y[..., self.num_bins :]).unflatten(-1, (self.num_bins, self.comm_size))
+        return logits, outflow
+
+    def step(self, observation, inflow, neighbour_bins) -> tuple[torch.Tensor, torch.Tensor]:
+        """One communication cycle of the whole swarm: logits now, inflow at the next step.
+
+        observation [*B, K, obs_dim], inflow [*B, K, *inflow_shape], neighbour_bins [*B, K, K]
+        """
+        logits, outflow = self(observation, inflow)
+        reduce = AGGREGATES[self.aggregate]
+        return logits, route(outflow, neighbour_bins, reduce=reduce, self_messages=self.self_messages)
+
+
+class MessagePassingModule(TensorDictModuleBase):
+    """``DistributedPolicyNet.step`` on TensorDicts, with the message as recurrent state."""
+
+    def __init__(self, net: DistributedPolicyNet):
+        super().__init__()
+        self.net = net
+        self.in_keys = [keys.OBSERVATION, keys.NEIGHBOUR_BINS, keys.MESSAGE, keys.IS_INIT]
+        self.out_keys = [keys.LOGITS, ("next", *keys.MESSAGE)]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        observation = tensordict.get(keys.OBSERVATION)
+        inflow = tensordict.get(keys.MESSAGE, None)
+        if inflow is None:  # no primer (a plain env): the episode starts without messages
+            inflow = observation.new_zeros(*observation.shape[:-1], *self.net.inflow_shape)
+        is_init = tensordict.get(keys.IS_INIT, None)
+        if is_init is not None:  # [*B, 1] -> broadcast over agents and message dims
+            first = is_init.reshape(*is_init.shape[:-1], *([1] * (inflow.ndim - is_init.ndim + 1)))
+            inflow = torch.where(first, 0.0, inflow)
+        logits, next_inflow = self.net.step(observation, inflow, tensordict.get(keys.NEIGHBOUR_BINS))
+        tensordict.set(keys.LOGITS, logits)
+        tensordict.set(("next", *keys.MESSAGE), next_inflow)
+        return tensordict
+
+
+def make_actor(net: DistributedPolicyNet) -> ProbabilisticActor:
+    """Samples ``("agents", "action")`` from the logits (mode under deterministic exploration)."""
+    return ProbabilisticActor(
+        MessagePassingModule(net),
+        in_keys={"logits": keys.LOGITS},
+        out_keys=[keys.ACTION],
+        distribution_class=torch.distributions.Categorical,
+        return_log_prob=False,
+    )
+
+
+def make_primer(net: DistributedPolicyNet, num_agents: int) -> TensorDictPrimer:
+    """Creates the zero message state ``("agents", "message")`` at every reset."""
+    spec = Composite(
+        {keys.AGENTS: Composite(message=Unbounded(shape=(num_agents, *net.inflow_shape)), shape=(num_agents,))}
+    )
+    return TensorDictPrimer(spec, reset_key="_reset", expand_specs=True)

@@ -1,0 +1,70 @@
+"""Message routing between neighbours through the radial bins (paper eq. 5-6).
+
+Agent ``j`` sends ``message_out[j, q]`` to every neighbour ``i`` lying in its bin ``q``;
+agent ``i`` averages what arrives from the neighbours in each of its own bins ``p``:
+
+    message_in[i, p] = mean_{j in bin p of i} message_out[j, bin of i seen from j]
+
+and an empty bin receives zeros. ``reduce="sum"`` then sums the ``P`` per-bin inflows into
+one vector (the paper's rendezvous variant). The computation runs on the edge list of the
+graph, so it costs ``O(edges * n)`` and is differentiable in ``message_out``; the same
+function serves acting and the training unroll.
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+def route(
+    message_out: torch.Tensor,
+    neighbour_bins: torch.Tensor,
+    *,
+    reduce: str = "mean",
+    self_messages: bool = False,
+) -> torch.Tensor:
+    """Deliver every agent's per-bin outflow to its neighbours.
+
+    Args:
+        message_out: [*B, K, P, n] what each agent sends towards each of its bins.
+        neighbour_bins: [*B, K, K] int64, ``bins[i, j]`` the bin of ``j`` in ``i``'s view,
+            ``P`` where ``j`` is not a neighbour of ``i``.
+        reduce: ``"mean"`` returns the per-bin inflow [*B, K, P, n]; ``"sum"`` sums it over
+            the bins, [*B, K, n].
+        self_messages: agent ``i`` also receives its own bin-0 outflow, in its bin 0 (an
+            agent lies at its own position).
+
+    Returns:
+        The inflow of every agent at the next step.
+    """
+    if reduce not in ("mean", "sum"):
+        raise ValueError(f"reduce must be 'mean' or 'sum', got {reduce!r}")
+    *batch, k, p, n = message_out.shape
+    if neighbour_bins.shape != (*batch, k, k):
+        raise ValueError(
+            f"neighbour_bins must have shape {[*batch, k, k]} to match message_out "
+            f"{list(message_out.shape)}, got {list(neighbour_bins.shape)}"
+        )
+    if n == 0:  # the no-communication policy: nothing to deliver
+        zeros = message_out.new_zeros(*batch, k, p, 0)
+        return zeros.sum(-2) if reduce == "sum" else zeros
+    out = message_out.reshape(-1, n)  # [(b, j, q), n]
+    bins = neighbour_bins.reshape(-1)  # [(b, i, j)]
+    edges = (bins < p).nonzero().squeeze(-1)  # i sees j
+    b_i = edges.div(k, rounding_mode="floor")  # flat (b, i)
+    j = edges - b_i * k
+    b = b_i.div(k, rounding_mode="floor")
+    i = b_i - b * k
+    q = bins.index_select(0, (b * k + j) * k + i)  # bin of i in j's view
+    sent = q < p  # j sees i too (always, for a symmetric graph)
+    edges, b_i, j, b, q = edges[sent], b_i[sent], j[sent], b[sent], q[sent]
+    slot = b_i * p + bins.index_select(0, edges)  # flat (b, i, p): where i files it
+    messages = out.index_select(0, ((b * k + j) * p + q))  # [E, n]
+    if self_messages:
+        own = torch.arange(out.shape[0] // p, device=out.device)  # flat (b, i)
+        slot = torch.cat([slot, own * p])
+        messages = torch.cat([messages, out.index_select(0, own * p)])
+    total = out.new_zeros(out.shape[0], n).index_add(0, slot, messages)
+    count = out.new_zeros(out.shape[0]).index_add(0, slot, torch.ones_like(slot, dtype=out.dtype))
+    inflow = (total / count.clamp_min(1).unsqueeze(-1)).view(*batch, k, p, n)
+    return inflow.sum(-2) if reduce == "sum" else inflow

@@ -1,0 +1,45 @@
+"""The multi-step, multi-agent network (MSMANN): the policy unrolled over a recorded segment.
+
+A segment holds, for ``l`` consecutive steps of one batch of swarms, what the agents
+observed, the neighbour bins (the recorded connectivity) and the expert's labels, plus the
+message inflow the acting policy had at the segment's first step. Unrolling recomputes
+every later message with gradients, so the loss at step ``t`` reaches the network's
+outflow at every earlier step of the segment (truncated back-propagation through time).
+No simulator is needed.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+
+from swarm_rl import keys
+from swarm_rl.modules.policy import DistributedPolicyNet
+
+
+def unroll(net: DistributedPolicyNet, segment: TensorDictBase) -> torch.Tensor:
+    """Logits of every agent at every step of the segments.
+
+    Args:
+        net: the distributed policy network.
+        segment: TensorDict of batch shape [N, l] with ``("agents", "observation")``
+            [N, l, K, obs_dim], ``("agents", "neighbour_bins")`` [N, l, K, K],
+            ``("agents", "message")`` (only step 0 is read: the inflow the swarm started
+            the segment with) and, optionally, ``"is_init"`` [N, l, 1] (an episode started
+            at that step: its inflow is zero).
+
+    Returns:
+        [N, l, K, P] logits.
+    """
+    observation = segment.get(keys.OBSERVATION)
+    bins = segment.get(keys.NEIGHBOUR_BINS)
+    is_init = segment.get(keys.IS_INIT, None)
+    inflow = segment.get(keys.MESSAGE)[:, 0].detach()
+    logits = []
+    for t in range(segment.shape[1]):
+        if is_init is not None:
+            first = is_init[:, t].reshape(-1, *([1] * (inflow.ndim - 1)))
+            inflow = torch.where(first, 0.0, inflow)
+        step_logits, inflow = net.step(observation[:, t], inflow, bins[:, t])
+        logits.append(step_logits)
+    return torch.stack(logits, dim=1)

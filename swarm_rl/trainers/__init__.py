@@ -1,0 +1,1 @@
+"""Training stages: ``dagger`` (imitation of the centralized expert)."""

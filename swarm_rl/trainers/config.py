@@ -1,0 +1,147 @@
+"""Training configuration: typed sections, YAML defaults per task, validated overrides.
+
+``load_config(["task=particle_assignment", "comm_size=2", "seed=3"])`` reads
+``swarm_rl/configs/<task>.yaml`` over the dataclass defaults, applies the overrides, rejects
+unknown keys and wrongly typed values (so ``lr=1e-3`` is a float, not a string), and checks
+the values' ranges, each with an error naming the field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
+TASKS = ("rendezvous", "particle_assignment")
+
+
+@dataclass
+class EnvSection:
+    num_agents: int = 10  # K during training
+    num_envs: int = 10  # swarms simulated in parallel (the paper's n_batch)
+    params: dict = field(default_factory=dict)  # further task parameters, e.g. {horizon: 300}
+
+
+@dataclass
+class ModelSection:
+    hidden: list = field(default_factory=lambda: [32, 32])  # hidden layer widths
+    aggregate: str = "sum"  # "sum": summed per-bin inflow (paper, rendezvous); "concat": all P
+    input_norm: str = "normalized"  # "normalized" (occupancy + fraction per bin) or "raw" counts
+    self_messages: bool = False  # agents also receive their own bin-0 message
+
+
+@dataclass
+class CollectorSection:
+    steps_per_batch: int = 48  # steps per swarm in one collector batch; each batch starts from resets
+    beta: float = 0.0  # probability that the expert's action is executed (per swarm and step)
+    beta_decay: float = 1.0  # beta is multiplied by this after every batch
+
+
+@dataclass
+class BufferSection:
+    capacity: int = 0  # segments kept for DAgger aggregation; 0 = learn from the latest batch only
+    batch_size: int = 10  # segments per update when aggregating
+
+
+@dataclass
+class LossSection:
+    segment_length: int = 6  # l: steps back-propagated through the messages
+
+
+@dataclass
+class TrainSection:
+    iterations: int = 400  # collector batches
+    lr: float = 3e-3  # Adam learning rate
+    grad_clip: float = 1.0  # max gradient norm
+    threads: int = 1  # torch threads
+
+
+@dataclass
+class EvalSection:
+    interval: int = 50  # batches between evaluations (0: none during training)
+    agents: list = field(default_factory=lambda: [10])  # K during training-time evaluation
+    trials: int = 10  # episodes per K during training
+    final_agents: list = field(default_factory=lambda: [10, 20, 50, 100])  # K of the final table
+    final_trials: int = 25  # episodes per K of the final table
+    baselines: list = field(default_factory=lambda: ["centralized", "circumcenter"])
+    seed: int = 1000  # seed of evaluation initial states (distinct from training seeds)
+
+
+@dataclass
+class LoggerSection:
+    backend: str = "csv"  # "csv", "tensorboard" or "none"
+    out_dir: str = "runs/${task}_n${comm_size}_seed${seed}"  # run folder: logs and checkpoints
+    checkpoint_interval: int = 50  # batches between checkpoints
+
+
+@dataclass
+class TrainConfig:
+    task: str = "rendezvous"
+    seed: int = 0
+    comm_size: int = 25  # message size n; 0 = no communication
+    env: EnvSection = field(default_factory=EnvSection)
+    model: ModelSection = field(default_factory=ModelSection)
+    collector: CollectorSection = field(default_factory=CollectorSection)
+    buffer: BufferSection = field(default_factory=BufferSection)
+    loss: LossSection = field(default_factory=LossSection)
+    train: TrainSection = field(default_factory=TrainSection)
+    eval: EvalSection = field(default_factory=EvalSection)
+    logger: LoggerSection = field(default_factory=LoggerSection)
+
+
+def _check(cfg: DictConfig) -> None:
+    def need(ok: bool, name: str, rule: str) -> None:
+        if not ok:
+            raise ValueError(f"config field {name} {rule}, got {OmegaConf.select(cfg, name)!r}")
+
+    need(cfg.task in TASKS, "task", f"must be one of {TASKS}")
+    need(cfg.comm_size >= 0, "comm_size", "must be >= 0")
+    need(cfg.env.num_agents >= 1, "env.num_agents", "must be >= 1")
+    need(cfg.env.num_envs >= 1, "env.num_envs", "must be >= 1")
+    need(cfg.model.aggregate in ("sum", "concat"), "model.aggregate", "must be 'sum' or 'concat'")
+    need(cfg.model.input_norm in ("normalized", "raw"), "model.input_norm", "must be 'normalized' or 'raw'")
+    need(len(cfg.model.hidden) >= 1 and all(isinstance(h, int) and h >= 1 for h in cfg.model.hidden),
+         "model.hidden", "must be a non-empty list of positive integers")
+    need(cfg.loss.segment_length >= 1, "loss.segment_length", "must be >= 1")
+    need(cfg.collector.steps_per_batch % cfg.loss.segment_length == 0, "collector.steps_per_batch",
+         f"must be a multiple of loss.segment_length ({cfg.loss.segment_length})")
+    need(0.0 <= cfg.collector.beta <= 1.0, "collector.beta", "must lie in [0, 1]")
+    need(0.0 <= cfg.collector.beta_decay <= 1.0, "collector.beta_decay", "must lie in [0, 1]")
+    need(cfg.buffer.capacity >= 0, "buffer.capacity", "must be >= 0")
+    need(cfg.buffer.batch_size >= 1, "buffer.batch_size", "must be >= 1")
+    need(cfg.train.iterations >= 1, "train.iterations", "must be >= 1")
+    need(cfg.train.lr > 0, "train.lr", "must be > 0")
+    need(cfg.train.grad_clip > 0, "train.grad_clip", "must be > 0")
+    need(cfg.train.threads >= 1, "train.threads", "must be >= 1")
+    need(cfg.eval.interval >= 0, "eval.interval", "must be >= 0")
+    need(cfg.eval.trials >= 1 and cfg.eval.final_trials >= 1, "eval.trials", "must be >= 1")
+    need(cfg.logger.backend in ("csv", "tensorboard", "none"), "logger.backend",
+         "must be 'csv', 'tensorboard' or 'none'")
+    need(cfg.logger.checkpoint_interval >= 1, "logger.checkpoint_interval", "must be >= 1")
+
+
+def load_config(overrides: list[str] | None = None, *, base: dict | None = None) -> DictConfig:
+    """The validated config: dataclass defaults < task YAML (or ``base``) < overrides."""
+    overrides = list(overrides or [])
+    for item in overrides:
+        if "=" not in item:
+            raise ValueError(f"override {item!r} must look like key=value (e.g. seed=3)")
+    try:
+        cli = OmegaConf.from_dotlist(overrides)
+        schema = OmegaConf.structured(TrainConfig)
+        if base is None:
+            task = cli.get("task", "rendezvous")
+            if task not in TASKS:
+                raise ValueError(f"config field task must be one of {TASKS}, got {task!r}")
+            base = OmegaConf.load(CONFIG_DIR / f"{task}.yaml")
+        cfg = OmegaConf.merge(schema, base, cli)
+        OmegaConf.resolve(cfg)
+    except OmegaConfBaseException as error:
+        field_name = getattr(error, "full_key", None) or "?"
+        message = str(getattr(error, "msg", None) or error).split("\n")[0]
+        raise ValueError(f"invalid config field {field_name}: {message}") from None
+    _check(cfg)
+    return cfg

@@ -1,0 +1,203 @@
+"""DAgger-style imitation of the centralized expert with truncated BPTT through messages.
+
+The learner drives (with probability ``beta`` a swarm executes the expert's action
+instead), every step is labelled by the expert, each collector batch is cut into
+``l``-step segments, and Adam minimises the unrolled cross-entropy (``ImitationLoss``).
+Without aggregation (``buffer.capacity = 0``, the paper's setting) the batch's segments are
+used in time order, one update per ``l`` steps of the 10 parallel swarms; with aggregation
+they join a capped replay buffer that updates sample from.
+
+Every batch starts from fresh resets, so a checkpoint at a batch boundary (network,
+optimizer, RNG states, buffer) resumes a killed run exactly.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictSequential
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import Compose, InitTracker, TransformedEnv
+from tqdm.auto import tqdm
+
+from swarm_rl import keys
+from swarm_rl.envs import make_env
+from swarm_rl.evaluation import evaluate, format_table, write_results
+from swarm_rl.evaluation.policies import learned_policy, resolve_policy
+from swarm_rl.modules.mixture import ExpertMixture
+from swarm_rl.modules.policy import DistributedPolicyNet, make_actor, make_primer
+from swarm_rl.objectives import ImitationLoss
+from swarm_rl.trainers import checkpoint as ckpt
+from swarm_rl.trainers.config import load_config
+
+SEGMENT_KEYS = (keys.OBSERVATION, keys.NEIGHBOUR_BINS, keys.MESSAGE, keys.IS_INIT, keys.EXPERT_ACTION)
+
+
+def to_segments(batch: TensorDictBase, length: int) -> TensorDictBase:
+    """[E, T] collector batch -> [E, T / l, l] segments holding what the unroll needs."""
+    data = batch.select(*SEGMENT_KEYS).detach()
+    return data.reshape(batch.shape[0], batch.shape[1] // length, length)
+
+
+def make_logger(cfg: DictConfig, out_dir: Path):
+    if cfg.logger.backend == "none":
+        return None
+    if cfg.logger.backend == "tensorboard":
+        from torchrl.record.loggers.tensorboard import TensorboardLogger
+
+        return TensorboardLogger(exp_name="train", log_dir=str(out_dir))
+    from torchrl.record.loggers.csv import CSVLogger
+
+    return CSVLogger(exp_name="train", log_dir=str(out_dir))
+
+
+def _log(logger, metrics: dict, step: int) -> None:
+    if logger is not None:
+        for name, value in metrics.items():
+            logger.log_scalar(name, float(value), step=step)
+
+
+def _eval_metrics(rows: list[dict], policy: str) -> dict:
+    out = {}
+    for r in rows:
+        if r["policy"] == policy:
+            out[f"eval/convergence_rate_K{r['num_agents']}"] = r["convergence_rate"]
+            out[f"eval/mean_time_K{r['num_agents']}"] = r["mean_time"]
+    return out
+
+
+def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> dict:
+    """Run (or, with ``resume``, continue) one imitation run.
+
+    Returns ``history`` (the metrics of every batch run by this call), ``rows`` (the final
+    evaluation table) and ``net`` (the trained network).
+    """
+    # ----- derived values --------------------------------------------------------
+    torch.set_num_threads(cfg.train.threads)
+    out_dir = Path(cfg.logger.out_dir)
+    checkpoint_path = out_dir / "checkpoint.pt"
+    length, steps = cfg.loss.segment_length, cfg.collector.steps_per_batch
+    state = None
+    if resume:
+        state = ckpt.load(checkpoint_path)
+        saved = state["config"]
+        for name in ("task", "comm_size"):
+            if saved[name] != cfg[name]:
+                raise ValueError(f"cannot resume: checkpoint has {name}={saved[name]!r}, config has {cfg[name]!r}")
+    torch.manual_seed(cfg.seed)
+
+    # ----- environment, policy, collector, loss ------------------------------------
+    base_env = make_env(cfg.task, num_agents=cfg.env.num_agents, batch_size=[cfg.env.num_envs],
+                        seed=cfg.seed, expert_labels=True, **cfg.env.params)
+    net = DistributedPolicyNet(obs_dim=base_env.observation_dim, num_bins=base_env.num_bins,
+                               comm_size=cfg.comm_size, **cfg.model)
+    env = TransformedEnv(base_env, Compose(InitTracker(), make_primer(net, cfg.env.num_agents)))
+    mixture = ExpertMixture(cfg.collector.beta)
+    collector = Collector(
+        env, TensorDictSequential(make_actor(net), mixture),
+        frames_per_batch=cfg.env.num_envs * steps, total_frames=-1,
+        reset_at_each_iter=True, auto_register_policy_transforms=False,
+    )
+    loss_fn = ImitationLoss(net)
+    optimizer = torch.optim.Adam(net.parameters(), lr=cfg.train.lr)
+    buffer = None
+    if cfg.buffer.capacity:
+        buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(cfg.buffer.capacity),
+                                        batch_size=cfg.buffer.batch_size)
+    start = 0
+    if state is not None:
+        net.load_state_dict(state["state_dict"])
+        optimizer.load_state_dict(state["optimizer"])
+        base_env.rng.set_state(state["rng"]["env"])
+        torch.set_rng_state(state["rng"]["torch"])
+        mixture.beta = state["beta"]
+        if buffer is not None and state.get("buffer") is not None:
+            buffer.load_state_dict(state["buffer"])
+        start = state["iteration"]
+    logger = make_logger(cfg, out_dir)
+    env_params = {"d_lim": base_env.d_lim, "r_in": base_env.r_in, "num_sectors": base_env.num_sectors}
+    config = OmegaConf.to_container(cfg)
+
+    def save(iteration: int, metrics: dict) -> None:
+        payload = ckpt.policy_payload(task=cfg.task, net=net, env_params=env_params, config=config)
+        payload.update(
+            iteration=iteration, metrics=metrics, optimizer=optimizer.state_dict(), beta=mixture.beta,
+            rng={"env": base_env.rng.get_state(), "torch": torch.get_rng_state()},
+            buffer=buffer.state_dict() if buffer is not None else None,
+        )
+        ckpt.save_atomic(payload, checkpoint_path)
+
+    def evaluate_learned(agents, trials, baselines=()):
+        def factory(name, env):
+            return learned_policy(net, env) if name == "learned" else resolve_policy(name, env)
+
+        net.eval()
+        rows = evaluate(task=cfg.task, policies=[*baselines, "learned"], agents=agents, trials=trials,
+                        seed=cfg.eval.seed, env_kwargs=dict(cfg.env.params), make_policy=factory,
+                        progress=False)
+        net.train()
+        return rows
+
+    # ----- training loop -----------------------------------------------------------
+    metrics: dict = {}
+    history: list[dict] = []
+    batches = iter(collector)
+    bar = tqdm(range(start, cfg.train.iterations), initial=start, total=cfg.train.iterations,
+               desc=f"dagger {cfg.task} n={cfg.comm_size}", disable=not progress)
+    for iteration in bar:
+        t0 = time.perf_counter()
+        batch = next(batches)
+        t1 = time.perf_counter()
+        segments = to_segments(batch, length)  # [E, T / l, l]
+        if buffer is not None:
+            buffer.extend(segments.reshape(-1, length))
+            updates = [buffer.sample() for _ in range(segments.shape[1])]
+        else:
+            updates = [segments[:, u] for u in range(segments.shape[1])]
+        losses, agreements = [], []
+        for segment in updates:
+            out = loss_fn(segment)
+            optimizer.zero_grad(set_to_none=True)
+            out["loss_imitation"].backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.train.grad_clip)
+            optimizer.step()
+            losses.append(out["loss_imitation"].item())
+            agreements.append(out["agreement"].item())
+        executed = (batch[keys.ACTION] == batch[keys.EXPERT_ACTION]).float().mean().item()
+        metrics = {
+            "train/loss": sum(losses) / len(losses),
+            "train/agreement": sum(agreements) / len(agreements),
+            "collect/executed_expert_agreement": executed,
+            "collect/episodes_done": batch[("next", "done")].sum().item(),
+            "collect/beta": mixture.beta,
+            "time/collect_s": t1 - t0,
+            "time/update_s": time.perf_counter() - t1,
+        }
+        mixture.beta *= cfg.collector.beta_decay
+        done = iteration + 1
+        if cfg.eval.interval and (done % cfg.eval.interval == 0 or done == cfg.train.iterations):
+            metrics.update(_eval_metrics(evaluate_learned(list(cfg.eval.agents), cfg.eval.trials), "learned"))
+        _log(logger, metrics, done)
+        history.append(metrics)
+        bar.set_postfix(loss=f"{metrics['train/loss']:.3f}", agree=f"{metrics['train/agreement']:.2f}")
+        if done % cfg.logger.checkpoint_interval == 0 or done == cfg.train.iterations:
+            save(done, metrics)
+    collector.shutdown()
+
+    # ----- final evaluation ----------------------------------------------------------
+    rows = evaluate_learned(list(cfg.eval.final_agents), cfg.eval.final_trials, list(cfg.eval.baselines))
+    write_results(rows, out_dir / "eval")
+    ckpt.export_policy(ckpt.load(checkpoint_path), out_dir / "policy.pt")
+    print(format_table(rows))
+    print(f"wrote {checkpoint_path}, {out_dir / 'policy.pt'} and {out_dir / 'eval'}")
+    return {"history": history, "rows": rows, "net": net}
+
+
+def main(overrides: list[str] | None = None, *, resume: bool = False, progress: bool = True) -> dict:
+    """``swarm-rl train [key=value ...] [--resume]``"""
+    return train(load_config(overrides), resume=resume, progress=progress)

@@ -1,0 +1,39 @@
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _readme_commands() -> list[str]:
+    blocks = re.findall(r"```bash\n(.*?)```", (ROOT / "README.md").read_text(), flags=re.S)
+    return [line for block in blocks for line in block.splitlines() if line.startswith("python3 -m venv")]
+
+
+def test_readme_gives_exactly_two_setup_commands():
+    commands = _readme_commands()
+    assert len(commands) == 2
+    assert commands[0].endswith("swarm-rl evaluate") and commands[1].endswith("python -m pytest")
+
+
+def test_ci_runs_the_readme_test_command_verbatim():
+    assert _readme_commands()[1] in (ROOT / ".ci" / "run").read_text().splitlines()
+
+
+def test_constraints_pin_the_core_stack():
+    pins = dict(
+        line.split("==") for line in (ROOT / "constraints.txt").read_text().splitlines()
+        if "==" in line and not line.startswith("#")
+    )
+    assert pins["torch"] == "2.13.0"
+    assert pins["torchrl"].startswith("0.15.") and pins["tensordict"].startswith("0.15.")
+    for name in ("numpy", "scipy", "matplotlib", "tqdm"):
+        assert name in pins
+
+
+@pytest.mark.parametrize("module", ["swarm_rl.experts.sec", "swarm_rl.envs.geometry", "swarm_rl.cli"])
+def test_every_package_imports_first_in_a_fresh_interpreter(module):
+    subprocess.run([sys.executable, "-c", f"import {module}"], check=True)

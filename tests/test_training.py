@@ -1,0 +1,118 @@
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+
+from swarm_rl.cli import main as cli
+from swarm_rl.envs import ParticleAssignmentEnv, RendezvousEnv
+from swarm_rl.evaluation.policies import load_learned_policy
+from swarm_rl.trainers import checkpoint as ckpt
+from swarm_rl.trainers.config import load_config
+from swarm_rl.trainers.dagger import train
+
+TINY = [
+    "env.num_agents=3", "env.num_envs=4", "collector.steps_per_batch=12", "loss.segment_length=3",
+    "model.hidden=[16,16]", "comm_size=4", "eval.interval=0", "eval.final_agents=[3]",
+    "eval.final_trials=2", "eval.baselines=[centralized]", "logger.backend=none",
+]
+
+
+def _config(tmp_path, *extra):
+    return load_config([*TINY, f"logger.out_dir={tmp_path}", *extra])
+
+
+def test_tiny_training_run_drives_the_loss_down(tmp_path):
+    result = train(_config(tmp_path, "train.iterations=40", "train.lr=1e-2"), progress=False)
+    losses = [m["train/loss"] for m in result["history"]]
+    assert len(losses) == 40
+    assert sum(losses[-5:]) / 5 < 0.7 * sum(losses[:5]) / 5
+    assert (tmp_path / "checkpoint.pt").is_file() and (tmp_path / "policy.pt").is_file()
+    assert (tmp_path / "eval" / "results.csv").is_file()
+
+
+def test_aggregation_buffer_and_beta_mixture_run(tmp_path):
+    cfg = _config(tmp_path, "train.iterations=3", "buffer.capacity=50", "buffer.batch_size=5",
+                  "collector.beta=1.0", "collector.beta_decay=0.5")
+    history = train(cfg, progress=False)["history"]
+    assert [m["collect/beta"] for m in history] == [1.0, 0.5, 0.25]
+    assert history[0]["collect/executed_expert_agreement"] == 1.0  # beta = 1: the expert drives
+
+
+def test_checkpoint_round_trip_and_mismatch_errors(tmp_path):
+    net = train(_config(tmp_path, "train.iterations=2"), progress=False)["net"]
+    env = RendezvousEnv(num_agents=6, batch_size=[2], seed=0)
+    policy = load_learned_policy(tmp_path / "policy.pt", env)
+    td = env.reset()
+    logits_loaded = policy(td.clone())["agents", "logits"]
+    logits_trained = net.eval().step(td["agents", "observation"], torch.zeros(2, 6, 4),
+                                     td["agents", "neighbour_bins"])[0]
+    torch.testing.assert_close(logits_loaded, logits_trained)
+    payload = ckpt.load(tmp_path / "policy.pt")
+    assert payload["config"]["comm_size"] == 4 and "torch" in payload["versions"]
+    with pytest.raises(ValueError, match="task"):
+        load_learned_policy(tmp_path / "policy.pt", ParticleAssignmentEnv(num_agents=3, seed=0))
+    with pytest.raises(ValueError, match="num_bins"):
+        load_learned_policy(tmp_path / "policy.pt", RendezvousEnv(num_agents=3, num_sectors=6, seed=0))
+    with pytest.raises(ValueError, match="comm_size"):
+        load_learned_policy(tmp_path / "policy.pt", env, comm_size=25)
+    with pytest.raises(ValueError, match="not a swarm-rl checkpoint"):
+        torch.save({"weights": 1}, tmp_path / "other.pt")
+        load_learned_policy(tmp_path / "other.pt", env)
+
+
+def test_resume_after_kill_matches_an_uninterrupted_run(tmp_path):
+    iterations = 14
+    straight = train(_config(tmp_path / "straight", f"train.iterations={iterations}"), progress=False)["net"]
+
+    killed = tmp_path / "killed"
+    args = [*TINY, f"logger.out_dir={killed}", f"train.iterations={iterations}", "logger.checkpoint_interval=1"]
+    proc = subprocess.Popen([sys.executable, "-m", "swarm_rl.cli", "train", "--no-progress", *args],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    try:
+        while time.time() < deadline:
+            if (killed / "checkpoint.pt").exists() and ckpt.load(killed / "checkpoint.pt")["iteration"] >= 3:
+                break
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    stopped_at = ckpt.load(killed / "checkpoint.pt")["iteration"]
+    assert 3 <= stopped_at < iterations, "the run was not interrupted mid-way"
+
+    resumed = train(load_config(args), resume=True, progress=False)
+    assert len(resumed["history"]) == iterations - stopped_at
+    for a, b in zip(straight.state_dict().values(), resumed["net"].state_dict().values()):
+        assert torch.equal(a, b)
+
+
+def test_resume_refuses_another_message_size(tmp_path):
+    train(_config(tmp_path, "train.iterations=1"), progress=False)
+    with pytest.raises(ValueError, match="comm_size"):
+        train(_config(tmp_path, "train.iterations=2", "comm_size=2"), resume=True, progress=False)
+
+
+@pytest.mark.parametrize(("override", "field"), [
+    ("train.lr=abc", "train.lr"), ("bogus=1", "bogus"), ("model.aggregate=max", "model.aggregate"),
+    ("collector.steps_per_batch=10", "collector.steps_per_batch"), ("task=flocking", "task"),
+])
+def test_bad_config_is_a_clear_error(override, field, capsys):
+    assert cli(["train", override]) == 2
+    assert field in capsys.readouterr().err
+
+
+def test_yaml_floats_in_exponent_form_are_floats():
+    assert load_config(["train.lr=1e-3"]).train.lr == pytest.approx(1e-3)
+    assert isinstance(load_config([]).train.lr, float)
+
+
+def test_evaluate_accepts_a_checkpoint_path(tmp_path, capsys):
+    train(_config(tmp_path / "run", "train.iterations=1"), progress=False)
+    code = cli(["evaluate", "--agents", "3", "--trials", "2", "--no-progress", "--out", str(tmp_path / "ev"),
+                "--policies", f"centralized,{tmp_path / 'run' / 'policy.pt'}"])
+    assert code == 0
+    assert "policy.pt | 3 | 2 |" in capsys.readouterr().out
