@@ -86,9 +86,7 @@ _grid = st.integers(-6, 6).map(lambda v: v / 2)  # coarse grid: duplicates, coll
 def test_sec_random_float_sets_match_oracle(points):
     pts = np.asarray(points, dtype=np.float64)
     spread = np.ptp(pts, axis=0).max()
-    # Sets much smaller than 1 hit the absolute tolerance documented in
-    # test_sec_small_scale_sets_are_exact (a known bug); keep this test scale ~1.
-    assume(spread == 0 or spread >= 1e-2)
+    assume(spread == 0 or spread >= 1e-100)  # squared distances would underflow
     centre, radius = _sec64(pts)
     assert centre.shape == (2,) and radius.shape == ()
     assert_matches_oracle(pts, centre, radius)
@@ -101,6 +99,27 @@ def test_sec_random_grid_sets_match_oracle(points):
     assert_matches_oracle(points, centre, radius)
 
 
+@settings(max_examples=150, deadline=None)
+@given(
+    st.lists(st.tuples(_grid, _grid), min_size=1, max_size=9),
+    st.sampled_from([1e-9, 1e-6, 1e-4, 1e-2, 1e3, 1e6]),
+    st.tuples(_coord, _coord),
+)
+def test_sec_is_scale_and_translation_invariant(points, scale, shift):
+    """Exact at every scale: the tolerances must be relative to the set's extent."""
+    pts = np.asarray(points, dtype=np.float64) * scale
+    centre, radius = _sec64(pts)
+    _, expected = sec_oracle(pts)
+    assert radius.item() == pytest.approx(expected, rel=RTOL, abs=0)
+    distances = np.linalg.norm(pts - centre.numpy(), axis=-1)
+    assert distances.max() <= radius.item() * (1 + RTOL)
+    # Translating the set by a shift of size ~1 moves the centre by the shift, radius unchanged.
+    if scale >= 1e-2:
+        moved_centre, moved_radius = _sec64(pts + np.asarray(shift))
+        assert moved_radius.item() == pytest.approx(radius.item(), rel=1e-6, abs=1e-9)
+        assert moved_centre.numpy() == pytest.approx(centre.numpy() + np.asarray(shift), abs=1e-9 * (1 + scale))
+
+
 @settings(max_examples=100, deadline=None)
 @given(
     st.lists(st.tuples(_coord, _coord), min_size=9, max_size=9),
@@ -111,7 +130,7 @@ def test_sec_random_masked_sets_match_oracle_of_present_points(points, mask):
     pts = np.asarray(points, dtype=np.float64)
     present = pts[np.asarray(mask)]
     spread = np.ptp(present, axis=0).max()
-    assume(spread == 0 or spread >= 1e-2)
+    assume(spread == 0 or spread >= 1e-100)
     centre, radius = _sec64(pts, mask)
     assert_matches_oracle(pts, centre, radius, mask=mask)
 
@@ -257,11 +276,6 @@ def test_sec_float64_in_float64_out():
     assert centre.dtype == torch.float64 and radius.dtype == torch.float64
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known bug: the absolute tolerance 1e-12 (on squared distances) is not scale-"
-    "invariant, so small sets are not exact (radius 0 for points 1e-7 apart)",
-)
 @pytest.mark.parametrize(
     "points, expected",
     [
@@ -271,9 +285,12 @@ def test_sec_float64_in_float64_out():
     ],
 )
 def test_sec_small_scale_sets_are_exact(points, expected):
+    # Regression: an absolute tolerance (1e-12 on squared distances) once collapsed such
+    # sets to radius 0, or accepted points outside the circle.
     centre, radius = _sec64(points)
     assert radius.item() == pytest.approx(expected, rel=RTOL)
-    assert_matches_oracle(points, centre, radius)
+    distances = np.linalg.norm(np.asarray(points) - centre.numpy(), axis=-1)
+    assert distances.max() <= radius.item() * (1 + RTOL)
 
 
 # --------------------------------------------------------------------------------------
@@ -367,6 +384,18 @@ def test_sec_centre_gradient_matches_finite_differences():
 def test_sec_centre_gradient_finite_with_coincident_points(points, dtype):
     grad = _centre_grad(torch.tensor(points, dtype=dtype))
     _assert_translation_gradient(grad)
+
+
+def test_sec_same_circle_with_and_without_grad():
+    gen = torch.Generator().manual_seed(6)
+    points = torch.randn(8, 6, 2, generator=gen, dtype=torch.float64)
+    points[:4, 3] = points[:4, 0]  # some coincident points
+    mask = torch.rand(8, 6, generator=gen) < 0.7
+    mask[:, 1] = True
+    plain_c, plain_r = smallest_enclosing_circle(points, mask)
+    grad_c, grad_r = smallest_enclosing_circle(points.clone().requires_grad_(), mask)
+    assert torch.allclose(grad_c.detach(), plain_c, rtol=1e-12, atol=1e-12)
+    assert torch.allclose(grad_r.detach(), plain_r, rtol=1e-12, atol=1e-12)
 
 
 def test_sec_centre_gradient_zero_for_masked_points():

@@ -137,8 +137,8 @@ def smallest_enclosing_circle(
             centre[outside], r2[outside] = c_new, r2_new
             support[outside] = idx.gather(-1, local)
 
-    # Recompute the final circle from its support with gradients (3 points: same circle).
-    centre, r2, _ = _sec_of_few(x[rows.unsqueeze(-1), support], atol)
+    if x.requires_grad:  # recompute the final circle from its support, with gradients
+        centre, r2, _ = _sec_of_few(x[rows.unsqueeze(-1), support], atol)
     radius = torch.where(r2 > 0, torch.where(r2 > 0, r2, 1.0).sqrt(), 0.0)
     return (
         centre.reshape(*batch_shape, 2).to(points.dtype),
