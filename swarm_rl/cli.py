@@ -73,6 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "(default 10,20,50,100; particle assignment 2,5,10,20)")
     ev.add_argument("--trials", type=int, default=25, help="episodes per policy and K")
     ev.add_argument("--out", type=Path, default=Path("outputs/evaluate"), help="output folder")
+    ev.add_argument("--stochastic", action="store_true",
+                    help="learned policies sample their actions (default: most likely action)")
     ev.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
     rd = sub.add_parser("render", help="draw one episode as a GIF and a PNG of chosen frames")
@@ -102,7 +104,7 @@ def _evaluate(args) -> None:
     agents = args.agents or _int_list(DEFAULT_AGENTS[args.task])
     rows = evaluate(task=args.task, policies=policies, agents=agents, trials=args.trials,
                     seed=args.seed, env_kwargs=env_options(args.task, args.env),
-                    progress=not args.no_progress)
+                    deterministic=not args.stochastic, progress=not args.no_progress)
     paths = write_results(rows, args.out)
     print(format_table(rows))
     print("wrote " + ", ".join(str(p) for p in paths.values()))

@@ -16,7 +16,7 @@ def _readme_commands() -> list[str]:
 def test_readme_gives_exactly_two_setup_commands():
     commands = _readme_commands()
     assert len(commands) == 2
-    assert commands[0].endswith("swarm-rl evaluate") and commands[1].endswith("python -m pytest")
+    assert commands[0].endswith("swarm-rl train") and commands[1].endswith("python -m pytest")
 
 
 def test_ci_runs_the_readme_test_command_verbatim():

@@ -48,7 +48,7 @@ def test_checkpoint_round_trip_and_mismatch_errors(tmp_path):
     policy = load_learned_policy(tmp_path / "policy.pt", env)
     td = env.reset()
     logits_loaded = policy(td.clone())["agents", "logits"]
-    logits_trained = net.eval().step(td["agents", "observation"], torch.zeros(2, 6, 4),
+    logits_trained = net.eval().step(td["agents", "observation"], torch.zeros(2, 6, *net.inflow_shape),
                                      td["agents", "neighbour_bins"])[0]
     torch.testing.assert_close(logits_loaded, logits_trained)
     payload = ckpt.load(tmp_path / "policy.pt")

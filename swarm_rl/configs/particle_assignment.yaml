@@ -16,9 +16,10 @@ collector:
   steps_per_batch: 48
   beta: 0.0
 train:
-  iterations: 400
+  iterations: 1500
   lr: 1.0e-3
 eval:
+  interval: 250
   agents: [10]
   final_agents: [2, 5, 10, 15, 20]
   baselines: [centralized]

@@ -1,4 +1,6 @@
-# Imitation (DAgger) of the SEC expert on rendezvous; paper section 6.1 sizes.
+# Imitation (DAgger) of the SEC expert on rendezvous; paper section 6.1 sizes, except that
+# the inflow is the concatenation of the per-bin means (aggregate: concat), which measured
+# better than the paper's sum at K = 50 and 100 (README); aggregate: sum is the paper's.
 # Every field is documented in swarm_rl/trainers/config.py.
 task: rendezvous
 seed: 0
@@ -8,7 +10,7 @@ env:
   num_envs: 10
 model:
   hidden: [32, 32]
-  aggregate: sum
+  aggregate: concat
   input_norm: normalized
 loss:
   segment_length: 6
@@ -16,9 +18,10 @@ collector:
   steps_per_batch: 48
   beta: 0.0
 train:
-  iterations: 400
+  iterations: 1500
   lr: 3.0e-3
 eval:
+  interval: 250
   agents: [10]
   final_agents: [10, 20, 50, 100]
   baselines: [centralized, circumcenter]

@@ -35,14 +35,20 @@ def _frame(td: TensorDict) -> TensorDict:
 
 
 @torch.no_grad()
-@set_exploration_type(ExplorationType.DETERMINISTIC)
-def run_episodes(env, policy, *, max_steps: int | None = None, record: bool = False) -> Episodes:
+def run_episodes(
+    env, policy, *, max_steps: int | None = None, record: bool = False, deterministic: bool = True
+) -> Episodes:
     """Reset ``env`` once and step all its swarms with ``policy`` until every one reached
     its goal or ``max_steps`` (default: the env's horizon) ran out. Episodes that are done
     keep being simulated (their time is already recorded); no automatic reset happens.
-    Stochastic policies act deterministically (their most likely action).
+    Stochastic policies take their most likely action unless ``deterministic=False``.
     """
-    max_steps = env.horizon if max_steps is None else max_steps
+    exploration = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
+    with set_exploration_type(exploration):
+        return _run(env, policy, max_steps=env.horizon if max_steps is None else max_steps, record=record)
+
+
+def _run(env, policy, *, max_steps: int, record: bool) -> Episodes:
     td = env.reset()
     times = torch.full((env.batch_size[0],), torch.nan)
     frames = [_frame(td)] if record else []

@@ -46,6 +46,7 @@ def evaluate(
     seed: int = 0,
     env_kwargs: dict | None = None,
     make_policy=None,
+    deterministic: bool = True,
     progress: bool = True,
 ) -> list[dict]:
     """One row per (policy, K): every policy starts from the same ``trials`` initial
@@ -60,6 +61,8 @@ def evaluate(
         env_kwargs: further task parameters passed to the environment.
         make_policy: policy factory ``(name, env) -> policy`` (default: laws by name and
             checkpoint files by path, :func:`swarm_rl.evaluation.policies.resolve_policy`).
+        deterministic: learned policies take their most likely action; with ``False``
+            they sample it (the global torch RNG is seeded with ``seed`` for every cell).
         progress: show a progress bar.
     """
     if make_policy is None:
@@ -75,7 +78,9 @@ def evaluate(
         env = make_env(task, num_agents=k, batch_size=[trials], seed=seed, expert_labels=False,
                        **(env_kwargs or {}))
         policy = make_policy(name, env)
-        episodes = run_episodes(env, policy)
+        if not deterministic:
+            torch.manual_seed(seed)
+        episodes = run_episodes(env, policy, deterministic=deterministic)
         rows.append({"task": task, "policy": name, "num_agents": k, **summarize(episodes.times)})
     return rows
 
