@@ -116,3 +116,11 @@ def test_evaluate_accepts_a_checkpoint_path(tmp_path, capsys):
                 "--policies", f"centralized,{tmp_path / 'run' / 'policy.pt'}"])
     assert code == 0
     assert "policy.pt | 3 | 2 |" in capsys.readouterr().out
+
+
+def test_render_accepts_a_checkpoint_path(tmp_path):
+    train(_config(tmp_path / "run", "train.iterations=1"), progress=False)
+    gif = tmp_path / "learned.gif"
+    assert cli(["render", "--policy", str(tmp_path / "run" / "policy.pt"), "--agents", "4", "--max-steps", "3",
+                "--out", str(gif)]) == 0
+    assert gif.is_file() and gif.with_suffix(".png").is_file()

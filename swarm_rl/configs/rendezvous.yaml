@@ -1,6 +1,7 @@
 # Imitation (DAgger) of the SEC expert on rendezvous; paper section 6.1 sizes, except that
 # the inflow is the concatenation of the per-bin means (aggregate: concat), which measured
 # better than the paper's sum at K = 50 and 100 (README); aggregate: sum is the paper's.
+# DAgger aggregation (buffer) also measured better than learning from the latest batch only.
 # Every field is documented in swarm_rl/trainers/config.py.
 task: rendezvous
 seed: 0
@@ -14,6 +15,9 @@ model:
   input_norm: normalized
 loss:
   segment_length: 6
+buffer:
+  capacity: 8000
+  batch_size: 32
 collector:
   steps_per_batch: 48
   beta: 0.0
