@@ -124,3 +124,12 @@ def test_render_accepts_a_checkpoint_path(tmp_path):
     assert cli(["render", "--policy", str(tmp_path / "run" / "policy.pt"), "--agents", "4", "--max-steps", "3",
                 "--out", str(gif)]) == 0
     assert gif.is_file() and gif.with_suffix(".png").is_file()
+
+
+def test_evaluation_during_training_does_not_change_the_run(tmp_path):
+    quiet = train(_config(tmp_path / "a", "train.iterations=4"), progress=False)["net"]
+    watched = train(_config(tmp_path / "b", "train.iterations=4", "eval.interval=1", "eval.agents=[3,4]",
+                            "eval.trials=2"), progress=False)
+    assert "eval/convergence_rate_K4" in watched["history"][0]
+    for a, b in zip(quiet.state_dict().values(), watched["net"].state_dict().values()):
+        assert torch.equal(a, b)
