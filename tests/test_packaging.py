@@ -37,3 +37,20 @@ def test_constraints_pin_the_core_stack():
 @pytest.mark.parametrize("module", ["swarm_rl.experts.sec", "swarm_rl.envs.geometry", "swarm_rl.cli"])
 def test_every_package_imports_first_in_a_fresh_interpreter(module):
     subprocess.run([sys.executable, "-c", f"import {module}"], check=True)
+
+
+def test_every_imported_distribution_is_declared():
+    import ast
+    import tomllib
+
+    declared = {re.split(r"[<>=!~\[ ]", d)[0].lower()
+                for d in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]}
+    imported = set()
+    for path in (ROOT / "swarm_rl").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                imported |= {alias.name.split(".")[0] for alias in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                imported.add(node.module.split(".")[0])
+    third_party = imported - set(sys.stdlib_module_names) - {"swarm_rl"}
+    assert third_party <= declared, third_party - declared

@@ -62,12 +62,13 @@ def _log(logger, metrics: dict, step: int) -> None:
             logger.log_scalar(name, float(value), step=step)
 
 
-def _eval_metrics(rows: list[dict], policy: str) -> dict:
+def _eval_metrics(rows: list[dict]) -> dict:
+    """``eval/convergence_rate_K10`` for the learned policy, ``eval/circumcenter/...`` for others."""
     out = {}
     for r in rows:
-        if r["policy"] == policy:
-            out[f"eval/convergence_rate_K{r['num_agents']}"] = r["convergence_rate"]
-            out[f"eval/mean_time_K{r['num_agents']}"] = r["mean_time"]
+        prefix = "eval/" if r["policy"] == "learned" else f"eval/{r['policy']}/"
+        out[f"{prefix}convergence_rate_K{r['num_agents']}"] = r["convergence_rate"]
+        out[f"{prefix}mean_time_K{r['num_agents']}"] = r["mean_time"]
     return out
 
 
@@ -132,16 +133,20 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
         )
         ckpt.save_atomic(payload, checkpoint_path)
 
-    def evaluate_learned(agents, trials, baselines=()):
+    def evaluate_policies(agents, trials, policies):
         def factory(name, env):
             return learned_policy(net, env) if name == "learned" else resolve_policy(name, env)
 
         net.eval()
-        rows = evaluate(task=cfg.task, policies=[*baselines, "learned"], agents=agents, trials=trials,
+        rows = evaluate(task=cfg.task, policies=policies, agents=agents, trials=trials,
                         seed=cfg.eval.seed, env_kwargs=dict(cfg.env.params), make_policy=factory,
                         progress=False)
         net.train()
         return rows
+
+    if cfg.eval.interval:  # the baselines on the same evaluation states, logged once
+        baselines = _eval_metrics(evaluate_policies(list(cfg.eval.agents), cfg.eval.trials, list(cfg.eval.baselines)))
+        _log(logger, baselines, start)
 
     # ----- training loop -----------------------------------------------------------
     metrics: dict = {}
@@ -181,16 +186,18 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
         mixture.beta *= cfg.collector.beta_decay
         done = iteration + 1
         if cfg.eval.interval and (done % cfg.eval.interval == 0 or done == cfg.train.iterations):
-            metrics.update(_eval_metrics(evaluate_learned(list(cfg.eval.agents), cfg.eval.trials), "learned"))
+            metrics.update(_eval_metrics(evaluate_policies(list(cfg.eval.agents), cfg.eval.trials, ["learned"])))
         _log(logger, metrics, done)
         history.append(metrics)
-        bar.set_postfix(loss=f"{metrics['train/loss']:.3f}", agree=f"{metrics['train/agreement']:.2f}")
+        bar.set_postfix(loss=f"{metrics['train/loss']:.3f}", agree=f"{metrics['train/agreement']:.2f}",
+                        **{f"t_{k.rsplit('_', 1)[-1]}": f"{v:.1f}" for k, v in metrics.items()
+                           if k.startswith("eval/mean_time")})
         if done % cfg.logger.checkpoint_interval == 0 or done == cfg.train.iterations:
             save(done, metrics)
     collector.shutdown()
 
     # ----- final evaluation ----------------------------------------------------------
-    rows = evaluate_learned(list(cfg.eval.final_agents), cfg.eval.final_trials, list(cfg.eval.baselines))
+    rows = evaluate_policies(list(cfg.eval.final_agents), cfg.eval.final_trials, [*cfg.eval.baselines, "learned"])
     write_results(rows, out_dir / "eval")
     ckpt.export_policy(ckpt.load(checkpoint_path), out_dir / "policy.pt")
     print(format_table(rows))
