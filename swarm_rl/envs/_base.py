@@ -4,7 +4,8 @@ A task subclasses :class:`SwarmEnv` and provides the task-specific pieces: how t
 state, which states are acceptable starts, the control force, the observation, the goal
 and the expert. The physics state (positions, velocities, targets, step counts) lives on
 ``self`` as one batched TensorDict that every reset updates only where ``"_reset"`` is set;
-it is also emitted under ``"state"`` for the expert and for centralized critics.
+it is also emitted under ``"state"`` for the expert and for centralized critics. The last
+output is kept too, so that a partial reset observes (and labels) only the rows it resets.
 """
 
 from __future__ import annotations
@@ -114,6 +115,7 @@ class SwarmEnv(EnvBase):
         ).to(self.device)
         self._make_specs()
         self._physics: TensorDict | None = None
+        self._last: TensorDict | None = None  # the last output, reused by partial resets
         self.rng: torch.Generator | None = None
         if seed is None:
             seed = int(torch.empty((), dtype=torch.int64).random_().item())
@@ -241,17 +243,17 @@ class SwarmEnv(EnvBase):
         else:
             fresh = self._sample_valid(len(rows))
         fresh["step_count"] = torch.zeros(len(rows), 1, dtype=torch.int64, device=self.device)
-        if self._physics is None:
-            self._physics = fresh
-        else:
-            physics = self._physics.clone()
-            physics[rows] = fresh
-            self._physics = physics
-        out = self._output(self._physics)
         for name in ("done", "terminated", "truncated"):
-            out[name] = out[name] & ~reset.unsqueeze(-1)
-        out.exclude(keys.REWARD, inplace=True)
-        return out
+            fresh[name] = torch.zeros(len(rows), 1, dtype=torch.bool, device=self.device)
+        if self._last is None or len(rows) == self.batch_size[0]:
+            self._physics, out = fresh.exclude("done", "terminated", "truncated"), self._output(fresh)
+        else:  # only the reset rows are observed (and labelled) again
+            physics, out = self._physics.clone(), self._last.clone()
+            physics[rows] = fresh.exclude("done", "terminated", "truncated")
+            out[rows] = self._output(fresh)
+            self._physics = physics
+        self._last = out
+        return out.exclude(keys.REWARD)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = self._checked_action(tensordict.get(keys.ACTION, None))
@@ -266,28 +268,33 @@ class SwarmEnv(EnvBase):
             {"positions": positions, "velocities": velocities, "step_count": state["step_count"] + 1}
         )
         self._physics = physics
-        return self._output(self._physics)
+        self._last = self._output(physics)
+        return self._last
 
     def _output(self, state: TensorDict) -> TensorDict:
+        """Everything the env emits about a batch of states (any batch size ``[n]``).
+
+        Freshly reset states carry their own (false) done flags."""
         obs = self._observe(state)
-        terminated = obs.pop("goal").unsqueeze(-1)  # [B, 1]
+        terminated = obs.pop("goal").unsqueeze(-1)  # [n, 1]
         truncated = state["step_count"] >= self.horizon
         k = self.num_agents
         agents = {name: obs.pop(name) for name in ("observation", "adjacency", "neighbour_bins")}
         agents["reward"] = torch.where(terminated, 0.0, -1.0).unsqueeze(-1).expand(-1, k, 1)
         if self.expert_labels:
             agents["expert_action"] = self._expert(state)
+        done = {"done": terminated | truncated, "terminated": terminated, "truncated": truncated}
+        if "done" in state.keys():
+            done = {name: state[name] for name in done}
         return TensorDict(
             {
-                keys.AGENTS: TensorDict(agents, batch_size=[*self.batch_size, k], device=self.device),
+                keys.AGENTS: TensorDict(agents, batch_size=[*state.batch_size, k], device=self.device),
                 keys.STATE: state.select(*self._state_keys()),
                 keys.STEP_COUNT: state["step_count"],
-                "done": terminated | truncated,
-                "terminated": terminated,
-                "truncated": truncated,
+                **done,
                 **obs,
             },
-            batch_size=self.batch_size,
+            batch_size=state.batch_size,
             device=self.device,
         )
 
