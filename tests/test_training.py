@@ -133,3 +133,11 @@ def test_evaluation_during_training_does_not_change_the_run(tmp_path):
     assert "eval/convergence_rate_K4" in watched["history"][0]
     for a, b in zip(quiet.state_dict().values(), watched["net"].state_dict().values()):
         assert torch.equal(a, b)
+
+
+def test_resume_refuses_another_network(tmp_path):
+    train(_config(tmp_path, "train.iterations=1"), progress=False)
+    with pytest.raises(ValueError, match="hidden"):
+        train(_config(tmp_path, "train.iterations=2", "model.hidden=[8]"), resume=True, progress=False)
+    with pytest.raises(ValueError, match="does not exist"):
+        train(_config(tmp_path / "nowhere", "train.iterations=2"), resume=True, progress=False)

@@ -83,13 +83,7 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
     out_dir = Path(cfg.logger.out_dir)
     checkpoint_path = out_dir / "checkpoint.pt"
     length, steps = cfg.loss.segment_length, cfg.collector.steps_per_batch
-    state = None
-    if resume:
-        state = ckpt.load(checkpoint_path)
-        saved = state["config"]
-        for name in ("task", "comm_size"):
-            if saved[name] != cfg[name]:
-                raise ValueError(f"cannot resume: checkpoint has {name}={saved[name]!r}, config has {cfg[name]!r}")
+    state = ckpt.load(checkpoint_path) if resume else None
     torch.manual_seed(cfg.seed)
 
     # ----- environment, policy, collector, loss ------------------------------------
@@ -112,6 +106,12 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
                                         batch_size=cfg.buffer.batch_size)
     start = 0
     if state is not None:
+        ckpt.check_compatible(state, task=cfg.task, num_bins=base_env.num_bins,
+                              obs_dim=base_env.observation_dim, comm_size=cfg.comm_size)
+        differing = {k: (v, state["net"][k]) for k, v in net.config().items() if state["net"][k] != v}
+        if differing:
+            raise ValueError(f"cannot resume: the config's network differs from the checkpoint's "
+                             f"(field: (config, checkpoint)) {differing}")
         net.load_state_dict(state["state_dict"])
         optimizer.load_state_dict(state["optimizer"])
         base_env.rng.set_state(state["rng"]["env"])
