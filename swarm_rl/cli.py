@@ -92,9 +92,7 @@ def _train(args) -> None:
     from swarm_rl.trainers.config import load_config
     from swarm_rl.trainers.dagger import train
 
-    cfg = load_config(args.overrides)
-    torch.set_num_threads(cfg.train.threads)
-    train(cfg, resume=args.resume, progress=not args.no_progress)
+    train(load_config(args.overrides), resume=args.resume, progress=not args.no_progress)
 
 
 def _evaluate(args) -> None:

@@ -6,7 +6,7 @@ from swarm_rl import keys
 from swarm_rl.envs import ParticleAssignmentEnv, RendezvousEnv
 from swarm_rl.envs.geometry import visible_bins
 from swarm_rl.evaluation import run_episodes
-from swarm_rl.evaluation.policies import learned_policy
+from swarm_rl.modules.policy import make_actor
 from swarm_rl.modules.policy import DistributedPolicyNet
 from swarm_rl.modules.unroll import unroll
 
@@ -98,7 +98,7 @@ def test_learned_policy_acts_on_a_plain_env_of_any_size():
     for cls, obs_dim, k in ((RendezvousEnv, P, 7), (ParticleAssignmentEnv, 3 * P, 4)):
         net = _net(obs_dim=obs_dim)
         env = cls(num_agents=k, batch_size=[2], seed=0, horizon=5)
-        episodes = run_episodes(env, learned_policy(net, env))
+        episodes = run_episodes(env, make_actor(net))
         assert episodes.times.shape == (2,)
 
 

@@ -25,6 +25,11 @@ def _config(tmp_path, *extra):
     return load_config([*TINY, f"logger.out_dir={tmp_path}", *extra])
 
 
+def _assert_same_parameters(a, b):
+    for x, y in zip(a.state_dict().values(), b.state_dict().values(), strict=True):
+        assert torch.equal(x, y)
+
+
 def test_tiny_training_run_drives_the_loss_down(tmp_path):
     result = train(_config(tmp_path, "train.iterations=40", "train.lr=1e-2"), progress=False)
     losses = [m["train/loss"] for m in result["history"]]
@@ -86,8 +91,7 @@ def test_resume_after_kill_matches_an_uninterrupted_run(tmp_path):
 
     resumed = train(load_config(args), resume=True, progress=False)
     assert len(resumed["history"]) == iterations - stopped_at
-    for a, b in zip(straight.state_dict().values(), resumed["net"].state_dict().values()):
-        assert torch.equal(a, b)
+    _assert_same_parameters(straight, resumed["net"])
 
 
 def test_resume_refuses_another_message_size(tmp_path):
@@ -131,8 +135,7 @@ def test_evaluation_during_training_does_not_change_the_run(tmp_path):
     watched = train(_config(tmp_path / "b", "train.iterations=4", "eval.interval=1", "eval.agents=[3,4]",
                             "eval.trials=2"), progress=False)
     assert "eval/convergence_rate_K4" in watched["history"][0]
-    for a, b in zip(quiet.state_dict().values(), watched["net"].state_dict().values()):
-        assert torch.equal(a, b)
+    _assert_same_parameters(quiet, watched["net"])
 
 
 def test_resume_refuses_another_network(tmp_path):

@@ -243,14 +243,14 @@ class SwarmEnv(EnvBase):
         else:
             fresh = self._sample_valid(len(rows))
         fresh["step_count"] = torch.zeros(len(rows), 1, dtype=torch.int64, device=self.device)
-        for name in ("done", "terminated", "truncated"):
-            fresh[name] = torch.zeros(len(rows), 1, dtype=torch.bool, device=self.device)
+        fresh_out = self._output(fresh)
+        for name in ("done", "terminated", "truncated"):  # an episode never starts done
+            fresh_out[name] = torch.zeros_like(fresh_out[name])
         if self._last is None or len(rows) == self.batch_size[0]:
-            self._physics, out = fresh.exclude("done", "terminated", "truncated"), self._output(fresh)
+            self._physics, out = fresh, fresh_out
         else:  # only the reset rows are observed (and labelled) again
             physics, out = self._physics.clone(), self._last.clone()
-            physics[rows] = fresh.exclude("done", "terminated", "truncated")
-            out[rows] = self._output(fresh)
+            physics[rows], out[rows] = fresh, fresh_out
             self._physics = physics
         self._last = out
         return out.exclude(keys.REWARD)
@@ -272,9 +272,7 @@ class SwarmEnv(EnvBase):
         return self._last
 
     def _output(self, state: TensorDict) -> TensorDict:
-        """Everything the env emits about a batch of states (any batch size ``[n]``).
-
-        Freshly reset states carry their own (false) done flags."""
+        """Everything the env emits about a batch of states (any batch size ``[n]``)."""
         obs = self._observe(state)
         terminated = obs.pop("goal").unsqueeze(-1)  # [n, 1]
         truncated = state["step_count"] >= self.horizon
@@ -283,15 +281,14 @@ class SwarmEnv(EnvBase):
         agents["reward"] = torch.where(terminated, 0.0, -1.0).unsqueeze(-1).expand(-1, k, 1)
         if self.expert_labels:
             agents["expert_action"] = self._expert(state)
-        done = {"done": terminated | truncated, "terminated": terminated, "truncated": truncated}
-        if "done" in state.keys():
-            done = {name: state[name] for name in done}
         return TensorDict(
             {
                 keys.AGENTS: TensorDict(agents, batch_size=[*state.batch_size, k], device=self.device),
                 keys.STATE: state.select(*self._state_keys()),
                 keys.STEP_COUNT: state["step_count"],
-                **done,
+                "done": terminated | truncated,
+                "terminated": terminated,
+                "truncated": truncated,
                 **obs,
             },
             batch_size=state.batch_size,

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import torch
 
-from swarm_rl.envs.geometry import safe_norm
+from swarm_rl.envs.geometry import pairwise_offsets, safe_norm
 
 
 def pd_control(offset: torch.Tensor, velocity: torch.Tensor, *, kp: float, kd: float) -> torch.Tensor:
@@ -31,9 +31,7 @@ def repulsion(positions: torch.Tensor, *, safety_radius: float, gain: float) -> 
 
     positions [*B, K, 2] -> [*B, K, 2]
     """
-    x, y = positions[..., 0], positions[..., 1]
-    dx = x.unsqueeze(-1) - x.unsqueeze(-2)  # [*B, K, K] s_i - s_j
-    dy = y.unsqueeze(-1) - y.unsqueeze(-2)
+    dx, dy = pairwise_offsets(positions)  # [*B, K, K] s_j - s_i
     d2 = dx * dx + dy * dy
     active = (d2 < safety_radius * safety_radius) & (d2 > 0)
     edges = active.reshape(-1).nonzero().squeeze(-1)  # [E] flat (i, j) pairs, usually few
@@ -41,7 +39,8 @@ def repulsion(positions: torch.Tensor, *, safety_radius: float, gain: float) -> 
     distance = (ex * ex + ey * ey).sqrt()
     scale = gain * (safety_radius - distance) / (safety_radius * distance)  # per unit offset
     force = torch.zeros(positions.numel() // 2, 2, dtype=positions.dtype, device=positions.device)
-    force.index_add_(0, edges.div(d2.shape[-1], rounding_mode="floor"), torch.stack([scale * ex, scale * ey], -1))
+    push = torch.stack([scale * ex, scale * ey], -1).neg()  # along s_i - s_j
+    force.index_add_(0, edges.div(d2.shape[-1], rounding_mode="floor"), push)
     return force.view(positions.shape)
 
 

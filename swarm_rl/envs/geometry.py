@@ -29,14 +29,20 @@ def relative_positions(origins: torch.Tensor, points: torch.Tensor | None = None
     return points.unsqueeze(-3) - origins.unsqueeze(-2)
 
 
-def pairwise_squared_distances(origins: torch.Tensor, points: torch.Tensor | None = None) -> torch.Tensor:
-    """``||points[j] - origins[i]||^2``, computed on contiguous components.
+def pairwise_offsets(origins: torch.Tensor, points: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Components of ``points[j] - origins[i]`` as two contiguous tensors (fast on CPU).
 
-    origins [*B, K, 2], points [*B, M, 2] (default: origins) -> [*B, K, M]
+    origins [*B, K, 2], points [*B, M, 2] (default: origins) -> dx, dy [*B, K, M]
     """
     points = origins if points is None else points
     dx = points[..., 0].unsqueeze(-2) - origins[..., 0].unsqueeze(-1)
     dy = points[..., 1].unsqueeze(-2) - origins[..., 1].unsqueeze(-1)
+    return dx, dy
+
+
+def pairwise_squared_distances(origins: torch.Tensor, points: torch.Tensor | None = None) -> torch.Tensor:
+    """``||points[j] - origins[i]||^2``: origins [*B, K, 2], points [*B, M, 2] -> [*B, K, M]"""
+    dx, dy = pairwise_offsets(origins, points)
     return dx * dx + dy * dy
 
 

@@ -7,22 +7,16 @@ from pathlib import Path
 from swarm_rl.experts import make_policy as make_law_policy
 
 
-def learned_policy(net, env):
-    """The actor of a distributed policy network, for ``env`` (any K)."""
-    from swarm_rl.modules.policy import make_actor
-
-    return make_actor(net)
-
-
 def load_learned_policy(path: str | Path, env, *, comm_size: int | None = None):
     """A checkpoint's policy for ``env``; a ValueError names any task, bin-count,
     observation or (when given) message-size mismatch."""
+    from swarm_rl.modules.policy import make_actor
     from swarm_rl.trainers.checkpoint import build_net, check_compatible, load
 
     payload = load(path)
     check_compatible(payload, task=env.task, num_bins=env.num_bins, obs_dim=env.observation_dim,
                      comm_size=comm_size)
-    return learned_policy(build_net(payload), env)
+    return make_actor(build_net(payload))
 
 
 def resolve_policy(name: str, env):

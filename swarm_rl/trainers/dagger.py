@@ -28,7 +28,7 @@ from tqdm.auto import tqdm
 from swarm_rl import keys
 from swarm_rl.envs import make_env
 from swarm_rl.evaluation import evaluate, format_table, write_results
-from swarm_rl.evaluation.policies import learned_policy, resolve_policy
+from swarm_rl.evaluation.policies import resolve_policy
 from swarm_rl.modules.mixture import ExpertMixture
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor, make_primer
 from swarm_rl.objectives import ImitationLoss
@@ -135,7 +135,7 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
 
     def evaluate_policies(agents, trials, policies):
         def factory(name, env):
-            return learned_policy(net, env) if name == "learned" else resolve_policy(name, env)
+            return make_actor(net) if name == "learned" else resolve_policy(name, env)
 
         net.eval()
         rows = evaluate(task=cfg.task, policies=policies, agents=agents, trials=trials,
