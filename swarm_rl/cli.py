@@ -75,6 +75,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--out", type=Path, default=Path("outputs/evaluate"), help="output folder")
     ev.add_argument("--stochastic", action="store_true",
                     help="learned policies sample their actions (default: most likely action)")
+    ev.add_argument("--fault", action="append", default=[], metavar="NAME=VALUE",
+                    help="fault injection, e.g. --fault message_dropout=0.2 (repeatable): "
+                         "message_dropout, message_noise, agent_failure, failure_step, "
+                         "observation_noise, visibility; see swarm_rl.transforms.Faults")
     ev.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
     rd = sub.add_parser("render", help="draw one episode as a GIF and a PNG of chosen frames")
@@ -97,12 +101,14 @@ def _train(args) -> None:
 
 def _evaluate(args) -> None:
     from swarm_rl.evaluation import evaluate, format_table, write_results
+    from swarm_rl.transforms import Faults
 
+    faults = Faults.parse(args.fault) if args.fault else None
     policies = [p for p in (args.policies or DEFAULT_POLICIES[args.task]).split(",") if p]
     agents = args.agents or _int_list(DEFAULT_AGENTS[args.task])
     rows = evaluate(task=args.task, policies=policies, agents=agents, trials=args.trials,
                     seed=args.seed, env_kwargs=env_options(args.task, args.env),
-                    deterministic=not args.stochastic, progress=not args.no_progress)
+                    deterministic=not args.stochastic, faults=faults, progress=not args.no_progress)
     paths = write_results(rows, args.out)
     print(format_table(rows))
     print("wrote " + ", ".join(str(p) for p in paths.values()))

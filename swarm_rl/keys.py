@@ -15,6 +15,11 @@ ADJACENCY = (AGENTS, "adjacency")  # [*B, K, K] bool, i sees j
 NEIGHBOUR_BINS = (AGENTS, "neighbour_bins")  # [*B, K, K] bin of j in i's view, P = none
 MESSAGE = (AGENTS, "message")  # recurrent message state (primed by the policy)
 REWARD = (AGENTS, "reward")  # [*B, K, 1]
+RELATIVE_POSITIONS = (AGENTS, "relative_positions")  # [*B, K, K, 2] j seen from i (noisy views only)
+
+# Faults (swarm_rl.transforms.faults).
+FAILURE_STEP = (AGENTS, "failure_step")  # [*B, K] int64 step at which the agent fails (never: max)
+FAILED = (AGENTS, "failed")  # [*B, K] bool, the agent has stopped and went silent
 
 # Global state for the expert (and, later, centralized critics).
 STATE = "state"

@@ -6,6 +6,11 @@ and the expert. The physics state (positions, velocities, targets, step counts) 
 ``self`` as one batched TensorDict that every reset updates only where ``"_reset"`` is set;
 it is also emitted under ``"state"`` for the expert and for centralized critics. The last
 output is kept too, so that a partial reset observes (and labels) only the rows it resets.
+
+Agent failures (:class:`~swarm_rl.transforms.AgentFailure`) reach the env as
+``("agents", "failure_step")`` in the step input: from that step on an agent stops (zero
+velocity, fixed position) and tasks that support failures leave it out of the goal and of
+the expert's plan.
 """
 
 from __future__ import annotations
@@ -67,6 +72,7 @@ class SwarmEnv(EnvBase):
     batch_locked = True
     _supports_set_state = True
     min_agents = 1
+    supports_failures = False  # the task defines its goal without the failed agents
 
     def __init__(
         self,
@@ -137,12 +143,13 @@ class SwarmEnv(EnvBase):
         """[n] bool: may this sampled state start an episode?"""
         raise NotImplementedError
 
-    def _observe(self, state: TensorDict) -> dict[str, torch.Tensor]:
+    def _observe(self, state: TensorDict, failed: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """Per-agent ``observation``, ``adjacency``, ``neighbour_bins``; ``goal`` ([n] bool);
-        and the task's root metrics (each [n, 1]) of a batch of states."""
+        and the task's root metrics (each [n, 1]) of a batch of states. ``failed`` [n, K]
+        marks failed agents (tasks with ``supports_failures`` only)."""
         raise NotImplementedError
 
-    def _expert(self, state: TensorDict) -> torch.Tensor:
+    def _expert(self, state: TensorDict, failed: torch.Tensor | None = None) -> torch.Tensor:
         raise NotImplementedError
 
     def _control(self, state: TensorDict, offsets: torch.Tensor) -> torch.Tensor:
@@ -257,30 +264,46 @@ class SwarmEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = self._checked_action(tensordict.get(keys.ACTION, None))
+        failure_step = self._checked_failures(tensordict.get(keys.FAILURE_STEP, None))
         state = self._physics
         offsets = self.action_centres[action]  # [B, K, 2]
         force = clip_norm(self._control(state, offsets), self.u_max)
         positions, velocities = double_integrator(
             state["positions"], state["velocities"], force, dt=self.dt
         )
+        step_count = state["step_count"] + 1
+        failed = None
+        if failure_step is not None:  # failed agents stop where they are
+            frozen = (state["step_count"] >= failure_step).unsqueeze(-1)  # [B, K, 1]
+            positions = torch.where(frozen, state["positions"], positions)
+            velocities = torch.where(frozen, 0.0, velocities)
+            failed = step_count >= failure_step  # [B, K] as of the new state
         physics = state.copy()  # shallow: the previous step's output keeps its tensors
-        physics.update(
-            {"positions": positions, "velocities": velocities, "step_count": state["step_count"] + 1}
-        )
+        physics.update({"positions": positions, "velocities": velocities, "step_count": step_count})
         self._physics = physics
-        self._last = self._output(physics)
+        self._last = self._output(physics, failed)
         return self._last
 
-    def _output(self, state: TensorDict) -> TensorDict:
+    def _checked_failures(self, failure_step: torch.Tensor | None) -> torch.Tensor | None:
+        if failure_step is None:
+            return None
+        if not self.supports_failures:
+            raise ValueError(f"{keys.FAILURE_STEP!r}: agent failures are not defined for the {self.task} task")
+        expected = (*self.batch_size, self.num_agents)
+        if failure_step.shape != expected:
+            raise ValueError(f"{keys.FAILURE_STEP!r} must have shape {list(expected)}, got {list(failure_step.shape)}")
+        return failure_step.to(self.device)
+
+    def _output(self, state: TensorDict, failed: torch.Tensor | None = None) -> TensorDict:
         """Everything the env emits about a batch of states (any batch size ``[n]``)."""
-        obs = self._observe(state)
+        obs = self._observe(state, failed)
         terminated = obs.pop("goal").unsqueeze(-1)  # [n, 1]
         truncated = state["step_count"] >= self.horizon
         k = self.num_agents
         agents = {name: obs.pop(name) for name in ("observation", "adjacency", "neighbour_bins")}
         agents["reward"] = torch.where(terminated, 0.0, -1.0).unsqueeze(-1).expand(-1, k, 1)
         if self.expert_labels:
-            agents["expert_action"] = self._expert(state)
+            agents["expert_action"] = self._expert(state, failed)
         return TensorDict(
             {
                 keys.AGENTS: TensorDict(agents, batch_size=[*state.batch_size, k], device=self.device),

@@ -84,7 +84,7 @@ class ParticleAssignmentEnv(SwarmEnv):
             is_connected(obs["adjacency"]) & is_connected(target_graph) & sees_target & ~obs["goal"]
         )
 
-    def _observe(self, state: TensorDict) -> dict[str, torch.Tensor]:
+    def _observe(self, state: TensorDict, failed: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         geometry = {"d_lim": self.d_lim, "r_in": self.r_in, "num_sectors": self.num_sectors}
         agents = visible_bins(state["positions"], **geometry)  # [B, K, K] graph, [B, K, P] counts
         sq_t = pairwise_squared_distances(state["positions"], state["targets"])  # [B, K, M]
@@ -107,5 +107,5 @@ class ParticleAssignmentEnv(SwarmEnv):
             state["positions"], safety_radius=self.safety_radius, gain=self.repulsion_gain
         )
 
-    def _expert(self, state: TensorDict) -> torch.Tensor:
+    def _expert(self, state: TensorDict, failed: torch.Tensor | None = None) -> torch.Tensor:
         return assignment_expert(state["positions"], state["targets"], self.action_centres)

@@ -19,6 +19,9 @@ class RendezvousEnv(SwarmEnv):
     Initial states are uniform in a disc (same density for every ``K``), with a connected
     visibility graph and a diameter above ``eps``; others are resampled.
 
+    Failed agents (see :class:`~swarm_rl.transforms.AgentFailure`) are left out of the
+    diameter and of the expert's circle.
+
     Keyword Args:
         eps: rendezvous tolerance on the diameter (default 0.7).
         **kwargs: see :class:`~swarm_rl.envs._base.SwarmEnv`.
@@ -26,6 +29,7 @@ class RendezvousEnv(SwarmEnv):
 
     task = "rendezvous"
     min_agents = 2
+    supports_failures = True  # failed agents leave the diameter and the SEC
 
     def __init__(self, *, num_agents: int, eps: float = 0.7, **kwargs):
         if not (isinstance(eps, (int, float)) and eps > 0):
@@ -48,11 +52,15 @@ class RendezvousEnv(SwarmEnv):
     def _acceptable(self, state, obs) -> torch.Tensor:
         return is_connected(obs["adjacency"]) & ~obs["goal"]
 
-    def _observe(self, state: TensorDict) -> dict[str, torch.Tensor]:
+    def _observe(self, state: TensorDict, failed: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         view = visible_bins(
             state["positions"], d_lim=self.d_lim, r_in=self.r_in, num_sectors=self.num_sectors
         )
-        diameter = view.squared_distances.flatten(-2).amax(-1).sqrt()  # [B]
+        sq = view.squared_distances  # [B, K, K]
+        if failed is not None:  # the diameter of the agents still working
+            working = ~failed
+            sq = torch.where(working.unsqueeze(-1) & working.unsqueeze(-2), sq, 0.0)
+        diameter = sq.flatten(-2).amax(-1).sqrt()  # [B]
         return {
             "observation": view.counts,  # [B, K, P]
             "adjacency": view.visible,  # [B, K, K]
@@ -61,5 +69,5 @@ class RendezvousEnv(SwarmEnv):
             "goal": diameter <= self.eps,
         }
 
-    def _expert(self, state: TensorDict) -> torch.Tensor:
-        return rendezvous_expert(state["positions"], self.action_centres)
+    def _expert(self, state: TensorDict, failed: torch.Tensor | None = None) -> torch.Tensor:
+        return rendezvous_expert(state["positions"], self.action_centres, failed=failed)

@@ -47,6 +47,7 @@ def evaluate(
     env_kwargs: dict | None = None,
     make_policy=None,
     deterministic: bool = True,
+    faults=None,
     progress: bool = True,
 ) -> list[dict]:
     """One row per (policy, K): every policy starts from the same ``trials`` initial
@@ -63,6 +64,9 @@ def evaluate(
             checkpoint files by path, :func:`swarm_rl.evaluation.policies.resolve_policy`).
         deterministic: learned policies take their most likely action; with ``False``
             they sample it (the global torch RNG is seeded with ``seed`` for every cell).
+        faults: a :class:`~swarm_rl.transforms.Faults` applied to every cell (its random
+            draws seeded with ``seed``, so every policy meets the same faults); ``make_policy``
+            then also receives ``channel=``.
         progress: show a progress bar.
     """
     if make_policy is None:
@@ -77,7 +81,11 @@ def evaluate(
         bar.set_postfix_str(f"{name} K={k}")
         env = make_env(task, num_agents=k, batch_size=[trials], seed=seed, expert_labels=False,
                        **(env_kwargs or {}))
-        policy = make_policy(name, env)
+        if faults is not None:
+            env = faults.apply(env, seed=seed)
+            policy = make_policy(name, env, channel=faults.channel(seed=seed))
+        else:
+            policy = make_policy(name, env)
         if not deterministic:
             torch.manual_seed(seed)
         episodes = run_episodes(env, policy, deterministic=deterministic)

@@ -7,20 +7,22 @@ from pathlib import Path
 from swarm_rl.experts import make_policy as make_law_policy
 
 
-def load_learned_policy(path: str | Path, env, *, comm_size: int | None = None):
+def load_learned_policy(path: str | Path, env, *, comm_size: int | None = None, channel=None):
     """A checkpoint's policy for ``env``; a ValueError names any task, bin-count,
-    observation or (when given) message-size mismatch."""
+    observation or (when given) message-size mismatch. ``channel``: a
+    :class:`~swarm_rl.modules.MessageChannel` with faults (default: perfect)."""
     from swarm_rl.modules.policy import make_actor
     from swarm_rl.trainers.checkpoint import build_net, check_compatible, load
 
     payload = load(path)
     check_compatible(payload, task=env.task, num_bins=env.num_bins, obs_dim=env.observation_dim,
                      comm_size=comm_size)
-    return make_actor(build_net(payload))
+    return make_actor(build_net(payload), channel=channel)
 
 
-def resolve_policy(name: str, env):
-    """``centralized``/``circumcenter``/``averaging`` or a path to a ``.pt`` checkpoint."""
+def resolve_policy(name: str, env, *, channel=None):
+    """``centralized``/``circumcenter``/``averaging`` or a path to a ``.pt`` checkpoint
+    (whose messages go through ``channel``; the laws send none)."""
     if name.endswith(".pt") or Path(name).is_file():
-        return load_learned_policy(name, env)
+        return load_learned_policy(name, env, channel=channel)
     return make_law_policy(name, env)

@@ -13,12 +13,18 @@ from swarm_rl.experts.assignment import bottleneck_assignment
 from swarm_rl.experts.sec import smallest_enclosing_circle
 
 
-def rendezvous_expert(positions: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
-    """Every agent heads for the centre of the SEC of the whole swarm.
+def rendezvous_expert(
+    positions: torch.Tensor, centres: torch.Tensor, *, failed: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Every agent heads for the centre of the SEC of the whole swarm (of its working
+    agents when ``failed`` [*B, K] bool marks some; failed agents cannot move anyway).
 
     positions [*B, K, 2], centres [P, 2] -> [*B, K]
     """
-    centre, _ = smallest_enclosing_circle(positions)  # [*B, 2]
+    working = None if failed is None else ~failed
+    if working is not None and not working.any(-1).all():
+        raise ValueError("failed: every swarm needs at least one working agent")
+    centre, _ = smallest_enclosing_circle(positions, working)  # [*B, 2]
     return nearest_action(centre.unsqueeze(-2) - positions, centres)
 
 
@@ -35,32 +41,48 @@ def assignment_expert(
     return nearest_action(goal - positions, centres)
 
 
-def _local_view(positions: torch.Tensor, adjacency: torch.Tensor):
-    """What each agent sees: relative positions [*B, K, K, 2] and a mask of self + neighbours."""
+def _local_view(positions: torch.Tensor, adjacency: torch.Tensor, relative: torch.Tensor | None):
+    """What each agent sees: relative positions [*B, K, K, 2] (the measured ones when
+    given, e.g. noisy) and a mask of self + neighbours."""
     eye = torch.eye(adjacency.shape[-1], dtype=torch.bool, device=adjacency.device)
-    return relative_positions(positions), adjacency | eye
+    if relative is None:
+        relative = relative_positions(positions)
+    else:  # an agent knows where it is itself
+        relative = torch.where(eye.unsqueeze(-1), 0.0, relative)
+    return relative, adjacency | eye
 
 
 def circumcenter_law(
-    positions: torch.Tensor, adjacency: torch.Tensor, centres: torch.Tensor
+    positions: torch.Tensor,
+    adjacency: torch.Tensor,
+    centres: torch.Tensor,
+    *,
+    relative: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Each agent heads for the SEC centre of itself and its visible neighbours.
 
-    positions [*B, K, 2], adjacency [*B, K, K] bool, centres [P, 2] -> [*B, K]
+    positions [*B, K, 2], adjacency [*B, K, K] bool, centres [P, 2] -> [*B, K];
+    ``relative`` [*B, K, K, 2]: measured offsets of ``j`` from ``i`` to use instead of the
+    exact ones (observation noise).
     """
-    relative, seen = _local_view(positions, adjacency)
+    relative, seen = _local_view(positions, adjacency, relative)
     centre, _ = smallest_enclosing_circle(relative, seen)  # [*B, K, 2], agent frame
     return nearest_action(centre, centres)
 
 
 def averaging_law(
-    positions: torch.Tensor, adjacency: torch.Tensor, centres: torch.Tensor
+    positions: torch.Tensor,
+    adjacency: torch.Tensor,
+    centres: torch.Tensor,
+    *,
+    relative: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Each agent heads for the mean position of itself and its visible neighbours.
 
-    positions [*B, K, 2], adjacency [*B, K, K] bool, centres [P, 2] -> [*B, K]
+    positions [*B, K, 2], adjacency [*B, K, K] bool, centres [P, 2] -> [*B, K];
+    ``relative`` as in :func:`circumcenter_law`.
     """
-    relative, seen = _local_view(positions, adjacency)
+    relative, seen = _local_view(positions, adjacency, relative)
     weights = seen.to(relative.dtype).unsqueeze(-1)
     mean = (relative * weights).sum(-2) / weights.sum(-2)
     return nearest_action(mean, centres)

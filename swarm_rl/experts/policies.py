@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import torch
 from tensordict import TensorDictBase
@@ -20,21 +20,33 @@ from swarm_rl.experts.laws import (
 class LawPolicy(TensorDictModuleBase):
     """A pure control law as a policy: reads ``in_keys``, writes ``("agents", "action")``.
 
-    The law is called as ``law(*[td[k] for k in in_keys], centres)``; the in-keys say what
-    the law is allowed to read (the distributed laws read positions only through the
-    adjacency of each agent).
+    The law is called as ``law(*[td[k] for k in in_keys], centres, **optional)``; the in-keys
+    say what the law is allowed to read (the distributed laws read positions only through
+    the adjacency of each agent). ``optional_keys`` maps keyword arguments of the law to
+    keys passed only when the tensordict holds them (faults: failed agents, noisy views).
     """
 
-    def __init__(self, law: Callable[..., torch.Tensor], in_keys: Sequence, *, centres: torch.Tensor, name: str):
+    def __init__(
+        self,
+        law: Callable[..., torch.Tensor],
+        in_keys: Sequence,
+        *,
+        centres: torch.Tensor,
+        name: str,
+        optional_keys: Mapping[str, tuple] | None = None,
+    ):
         super().__init__()
         self.law = law
         self.name = name
+        self.optional_keys = dict(optional_keys or {})
         self.in_keys = list(in_keys)
         self.out_keys = [keys.ACTION]
         self.register_buffer("centres", centres.clone())
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = self.law(*(tensordict.get(key) for key in self.in_keys), self.centres)
+        optional = {arg: tensordict.get(key, None) for arg, key in self.optional_keys.items()}
+        optional = {arg: value for arg, value in optional.items() if value is not None}
+        action = self.law(*(tensordict.get(key) for key in self.in_keys), self.centres, **optional)
         tensordict.set(keys.ACTION, action)
         return tensordict
 
@@ -42,14 +54,15 @@ class LawPolicy(TensorDictModuleBase):
         return f"{type(self).__name__}(name={self.name!r}, in_keys={self.in_keys})"
 
 
-POLICIES: dict[str, dict[str, tuple[Callable, tuple]]] = {
+_MEASURED = {"relative": keys.RELATIVE_POSITIONS}  # a noisy view replaces the exact offsets
+POLICIES: dict[str, dict[str, tuple[Callable, tuple, dict]]] = {
     "rendezvous": {
-        "centralized": (rendezvous_expert, (keys.POSITIONS,)),
-        "circumcenter": (circumcenter_law, (keys.POSITIONS, keys.ADJACENCY)),
-        "averaging": (averaging_law, (keys.POSITIONS, keys.ADJACENCY)),
+        "centralized": (rendezvous_expert, (keys.POSITIONS,), {"failed": keys.FAILED}),
+        "circumcenter": (circumcenter_law, (keys.POSITIONS, keys.ADJACENCY), _MEASURED),
+        "averaging": (averaging_law, (keys.POSITIONS, keys.ADJACENCY), _MEASURED),
     },
     "particle_assignment": {
-        "centralized": (assignment_expert, (keys.POSITIONS, keys.TARGETS)),
+        "centralized": (assignment_expert, (keys.POSITIONS, keys.TARGETS), {}),
     },
 }
 
@@ -61,5 +74,5 @@ def make_policy(name: str, env) -> LawPolicy:
         raise ValueError(
             f"unknown policy {name!r} for task {env.task!r}; available: {', '.join(available)}"
         )
-    law, in_keys = available[name]
-    return LawPolicy(law, in_keys, centres=env.action_centres, name=name)
+    law, in_keys, optional_keys = available[name]
+    return LawPolicy(law, in_keys, centres=env.action_centres, name=name, optional_keys=optional_keys)

@@ -1,5 +1,6 @@
 """The learned distributed policy: routing, network, TensorDict wrappers, MSMANN unroll."""
 
+from swarm_rl.modules.channel import MessageChannel
 from swarm_rl.modules.policy import (
     DistributedPolicyNet,
     MessagePassingModule,
@@ -9,4 +10,4 @@ from swarm_rl.modules.policy import (
 from swarm_rl.modules.routing import route
 from swarm_rl.modules.unroll import unroll
 
-__all__ = ["route", "DistributedPolicyNet", "MessagePassingModule", "make_actor", "make_primer", "unroll"]
+__all__ = ["route", "MessageChannel", "DistributedPolicyNet", "MessagePassingModule", "make_actor", "make_primer", "unroll"]

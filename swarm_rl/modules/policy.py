@@ -21,6 +21,7 @@ from torchrl.envs import TensorDictPrimer
 from torchrl.modules import MLP, ProbabilisticActor
 
 from swarm_rl import keys
+from swarm_rl.modules.channel import MessageChannel
 from swarm_rl.modules.routing import route
 
 AGGREGATES = {"sum": "sum", "concat": "mean"}  # how the inflow enters the net -> route's reduce
@@ -105,22 +106,42 @@ class DistributedPolicyNet(nn.Module):
         outflow = torch.tanh(y[..., self.num_bins :]).unflatten(-1, (self.num_bins, self.comm_size))
         return logits, outflow
 
-    def step(self, observation, inflow, neighbour_bins) -> tuple[torch.Tensor, torch.Tensor]:
+    def step(
+        self,
+        observation,
+        inflow,
+        neighbour_bins,
+        *,
+        channel: MessageChannel | None = None,
+        silent: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """One communication cycle of the whole swarm: logits now, inflow at the next step.
 
-        observation [*B, K, obs_dim], inflow [*B, K, *inflow_shape], neighbour_bins [*B, K, K]
+        observation [*B, K, obs_dim], inflow [*B, K, *inflow_shape], neighbour_bins [*B, K, K];
+        ``channel`` (faults) and ``silent`` ([*B, K] bool, agents that send nothing) are
+        optional; without them the messages go through :func:`route` unchanged.
         """
         logits, outflow = self(observation, inflow)
         reduce = AGGREGATES[self.aggregate]
-        return logits, route(outflow, neighbour_bins, reduce=reduce, self_messages=self.self_messages)
+        if channel is None and silent is None:
+            return logits, route(outflow, neighbour_bins, reduce=reduce, self_messages=self.self_messages)
+        channel = channel or MessageChannel()
+        return logits, channel(
+            outflow, neighbour_bins, reduce=reduce, self_messages=self.self_messages, silent=silent
+        )
 
 
 class MessagePassingModule(TensorDictModuleBase):
-    """``DistributedPolicyNet.step`` on TensorDicts, with the message as recurrent state."""
+    """``DistributedPolicyNet.step`` on TensorDicts, with the message as recurrent state.
 
-    def __init__(self, net: DistributedPolicyNet):
+    An optional :class:`MessageChannel` injects communication faults; agents marked in
+    ``("agents", "failed")`` (when the key is present) send nothing.
+    """
+
+    def __init__(self, net: DistributedPolicyNet, *, channel: MessageChannel | None = None):
         super().__init__()
         self.net = net
+        self.channel = channel
         self.in_keys = [keys.OBSERVATION, keys.NEIGHBOUR_BINS, keys.MESSAGE, keys.IS_INIT]
         self.out_keys = [keys.LOGITS, ("next", *keys.MESSAGE)]
 
@@ -133,16 +154,23 @@ class MessagePassingModule(TensorDictModuleBase):
         if is_init is not None:  # [*B, 1] -> broadcast over agents and message dims
             first = is_init.reshape(*is_init.shape[:-1], *([1] * (inflow.ndim - is_init.ndim + 1)))
             inflow = torch.where(first, 0.0, inflow)
-        logits, next_inflow = self.net.step(observation, inflow, tensordict.get(keys.NEIGHBOUR_BINS))
+        logits, next_inflow = self.net.step(
+            observation,
+            inflow,
+            tensordict.get(keys.NEIGHBOUR_BINS),
+            channel=self.channel,
+            silent=tensordict.get(keys.FAILED, None),
+        )
         tensordict.set(keys.LOGITS, logits)
         tensordict.set(("next", *keys.MESSAGE), next_inflow)
         return tensordict
 
 
-def make_actor(net: DistributedPolicyNet) -> ProbabilisticActor:
-    """Samples ``("agents", "action")`` from the logits (mode under deterministic exploration)."""
+def make_actor(net: DistributedPolicyNet, *, channel: MessageChannel | None = None) -> ProbabilisticActor:
+    """Samples ``("agents", "action")`` from the logits (mode under deterministic exploration);
+    ``channel`` carries the messages (default: a perfect one)."""
     return ProbabilisticActor(
-        MessagePassingModule(net),
+        MessagePassingModule(net, channel=channel),
         in_keys={"logits": keys.LOGITS},
         out_keys=[keys.ACTION],
         distribution_class=torch.distributions.Categorical,

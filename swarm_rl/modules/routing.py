@@ -13,6 +13,8 @@ function serves acting and the training unroll.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 
 
@@ -22,6 +24,8 @@ def route(
     *,
     reduce: str = "mean",
     self_messages: bool = False,
+    delivered: torch.Tensor | None = None,
+    corrupt: Callable[[torch.Tensor], torch.Tensor] | None = None,
 ) -> torch.Tensor:
     """Deliver every agent's per-bin outflow to its neighbours.
 
@@ -45,6 +49,11 @@ def route(
             f"neighbour_bins must have shape {[*batch, k, k]} to match message_out "
             f"{list(message_out.shape)}, got {list(neighbour_bins.shape)}"
         )
+    if delivered is not None and delivered.shape != neighbour_bins.shape:
+        raise ValueError(
+            f"delivered must have the shape of neighbour_bins {list(neighbour_bins.shape)}, "
+            f"got {list(delivered.shape)}"
+        )
     if n == 0:  # the no-communication policy: nothing to deliver
         zeros = message_out.new_zeros(*batch, k, p, 0)
         return zeros.sum(-2) if reduce == "sum" else zeros
@@ -57,9 +66,13 @@ def route(
     i = b_i - b * k
     q = bins.index_select(0, (b * k + j) * k + i)  # bin of i in j's view
     sent = q < p  # j sees i too (always, for a symmetric graph)
+    if delivered is not None:
+        sent &= delivered.reshape(-1).index_select(0, edges)
     edges, b_i, j, b, q = edges[sent], b_i[sent], j[sent], b[sent], q[sent]
     slot = b_i * p + bins.index_select(0, edges)  # flat (b, i, p): where i files it
     messages = out.index_select(0, ((b * k + j) * p + q))  # [E, n]
+    if corrupt is not None:
+        messages = corrupt(messages)
     if self_messages:
         own = torch.arange(out.shape[0] // p, device=out.device)  # flat (b, i)
         slot = torch.cat([slot, own * p])

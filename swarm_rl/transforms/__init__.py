@@ -1,0 +1,11 @@
+"""Composable TorchRL transforms: the neighbour graph and bins, expert labels, faults.
+
+They work on any multi-agent env that emits per-agent positions (the key is an argument):
+the package's environments compute the same quantities with the same functions.
+"""
+
+from swarm_rl.transforms.faults import AgentFailure, Faults
+from swarm_rl.transforms.graph import NeighbourGraph
+from swarm_rl.transforms.labels import ExpertLabels
+
+__all__ = ["NeighbourGraph", "ExpertLabels", "AgentFailure", "Faults"]

@@ -1,0 +1,183 @@
+"""Fault models: agent failures (a transform), the rest as options of existing pieces.
+
+- ``AgentFailure``: a fraction of the agents of every swarm fails at a chosen step; from
+  then on they stop moving (the env freezes them), send no messages (the policy's channel
+  reads ``("agents", "failed")``) and leave the goal condition (rendezvous: the diameter of
+  the working agents).
+- Message dropout and message noise: options of :class:`~swarm_rl.modules.MessageChannel`.
+- Observation noise on the relative positions and a reduced visibility radius: options of
+  :class:`~swarm_rl.transforms.NeighbourGraph`, which recomputes the graph and the counts.
+
+:class:`Faults` gathers every level in one validated record, parsed from the CLI's
+``--fault NAME=VALUE`` and applied to an environment and a policy's channel.
+"""
+
+from __future__ import annotations
+
+import ast
+from dataclasses import dataclass, fields
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Categorical, Composite, Unbounded
+from torchrl.envs import Transform, TransformedEnv
+
+from swarm_rl import keys
+from swarm_rl.modules.channel import MessageChannel
+from swarm_rl.transforms.graph import NeighbourGraph
+
+NEVER = torch.iinfo(torch.int64).max  # failure step of an agent that never fails
+
+
+def failure_steps(
+    shape: tuple[int, ...], *, fraction: float, at_step: int, generator: torch.Generator
+) -> torch.Tensor:
+    """[*B, K] int64 (``shape``): ``round(fraction * K)`` random agents per swarm fail at
+    ``at_step`` (at most ``K - 1``: one agent keeps working), the others never."""
+    num_agents = shape[-1]
+    failing = min(round(fraction * num_agents), num_agents - 1)
+    rank = torch.rand(shape, generator=generator).argsort(-1).argsort(-1)
+    return torch.where(rank < failing, at_step, NEVER)
+
+
+class AgentFailure(Transform):
+    """A fraction ``f`` of the agents fails at step ``at_step`` of every episode.
+
+    Writes ``("agents", "failure_step")`` (drawn at reset, carried between steps, fed back
+    to the env, which freezes the agents) and ``("agents", "failed")`` (failed by now).
+
+    Keyword Args:
+        fraction: ``f`` in ``[0, 1)``; ``round(f K)`` agents per swarm fail.
+        at_step: the step at which they fail (0: from the start).
+        seed: seed of the draw of which agents fail.
+    """
+
+    def __init__(self, *, fraction: float, at_step: int = 0, seed: int = 0):
+        if not (isinstance(fraction, (int, float)) and 0.0 <= fraction < 1.0):
+            raise ValueError(f"fraction must lie in [0, 1), got {fraction!r}")
+        if not isinstance(at_step, int) or at_step < 0:
+            raise ValueError(f"at_step must be an integer >= 0, got {at_step!r}")
+        super().__init__(in_keys=[keys.STEP_COUNT], out_keys=[keys.FAILURE_STEP, keys.FAILED])
+        self.fraction, self.at_step = float(fraction), at_step
+        self.generator = torch.Generator().manual_seed(int(seed))
+
+    def _failed(self, tensordict: TensorDictBase, failure_step: torch.Tensor) -> TensorDictBase:
+        tensordict.set(keys.FAILURE_STEP, failure_step)
+        tensordict.set(keys.FAILED, tensordict.get(keys.STEP_COUNT) >= failure_step)
+        return tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        shape = tensordict_reset.get(keys.AGENTS).shape  # [*B, K]
+        fresh = failure_steps(shape, fraction=self.fraction, at_step=self.at_step,
+                              generator=self.generator).to(tensordict_reset.device)
+        previous = tensordict.get(keys.FAILURE_STEP, None) if tensordict is not None else None
+        reset = tensordict.get(keys.RESET, None) if tensordict is not None else None
+        if previous is not None and reset is not None:  # partial reset: other rows keep theirs
+            fresh = torch.where(reset.reshape(*shape[:-1], 1), fresh, previous)
+        return self._failed(tensordict_reset, fresh)
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return self._failed(next_tensordict, tensordict.get(keys.FAILURE_STEP))
+
+    def _specs(self, spec: Composite, k: int) -> None:
+        shape = (*spec.shape, k)
+        spec[keys.FAILURE_STEP] = Unbounded(shape=shape, dtype=torch.int64, device=spec.device)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        k = observation_spec[keys.AGENTS].shape[-1]
+        self._specs(observation_spec, k)
+        observation_spec[keys.FAILED] = Categorical(
+            2, shape=(*observation_spec.shape, k), dtype=torch.bool, device=observation_spec.device
+        )
+        return observation_spec
+
+    def transform_input_spec(self, input_spec: Composite) -> Composite:
+        state = input_spec["full_state_spec"]
+        k = self.parent.full_observation_spec[keys.AGENTS].shape[-1] if self.parent is not None else None
+        if k is None:
+            raise RuntimeError("AgentFailure must be attached to an env")
+        if keys.AGENTS not in state.keys():
+            state[keys.AGENTS] = Composite(shape=(*state.shape, k), device=state.device)
+        self._specs(state, k)
+        return input_spec
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(fraction={self.fraction}, at_step={self.at_step})"
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Every fault level of one evaluation; all zero (the default) is the perfect swarm."""
+
+    message_dropout: float = 0.0  # probability that one message j -> i is lost at one step
+    message_noise: float = 0.0  # std of the Gaussian noise on each delivered message component
+    agent_failure: float = 0.0  # fraction of the agents of each swarm that fail
+    failure_step: int = 0  # step at which they fail
+    observation_noise: float = 0.0  # std of the noise on each measured relative position
+    visibility: float = 0.0  # visibility radius below the env's d_lim; 0: d_lim
+
+    def __post_init__(self):
+        for name in ("message_dropout", "agent_failure"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
+                raise ValueError(f"fault {name} must lie in [0, 1], got {value!r}")
+        if self.agent_failure >= 1.0:
+            raise ValueError(f"fault agent_failure must be below 1 (one agent keeps working), got {self.agent_failure}")
+        for name in ("message_noise", "observation_noise", "visibility"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and value >= 0.0):
+                raise ValueError(f"fault {name} must be a number >= 0, got {value!r}")
+        if not isinstance(self.failure_step, int) or self.failure_step < 0:
+            raise ValueError(f"fault failure_step must be an integer >= 0, got {self.failure_step!r}")
+
+    @classmethod
+    def parse(cls, pairs: list[str]) -> Faults:
+        """``["message_dropout=0.2", "agent_failure=0.1"]`` -> ``Faults``; unknown names rejected."""
+        names = {f.name for f in fields(cls)}
+        values = {}
+        for pair in pairs:
+            name, sep, text = pair.partition("=")
+            if not sep:
+                raise ValueError(f"--fault expects NAME=VALUE, got {pair!r}")
+            if name not in names:
+                raise ValueError(f"unknown fault {name!r}; known: {', '.join(sorted(names))}")
+            try:
+                values[name] = ast.literal_eval(text)
+            except (ValueError, SyntaxError):
+                raise ValueError(f"fault {name} needs a number, got {text!r}") from None
+        return cls(**values)
+
+    @property
+    def any(self) -> bool:
+        return any(getattr(self, f.name) for f in fields(self) if f.name != "failure_step")
+
+    def channel(self, *, seed: int = 0) -> MessageChannel | None:
+        """The message channel of a learned policy under these faults (``None``: perfect)."""
+        if not (self.message_dropout or self.message_noise):
+            return None
+        return MessageChannel(dropout=self.message_dropout, noise=self.message_noise, seed=seed)
+
+    def transforms(self, env, *, seed: int = 0) -> list[Transform]:
+        """The env-side transforms of these faults for one of the package's envs."""
+        out: list[Transform] = []
+        if self.agent_failure:
+            if not env.supports_failures:
+                raise ValueError(f"fault agent_failure is not defined for the {env.task} task")
+            out.append(AgentFailure(fraction=self.agent_failure, at_step=self.failure_step, seed=seed))
+        if self.observation_noise or self.visibility:
+            if env.task != "rendezvous":
+                raise ValueError(
+                    "faults observation_noise and visibility act on the agent-to-agent view; "
+                    f"the {env.task} observation also counts targets"
+                )
+            radius = self.visibility or env.d_lim
+            if not env.r_in < radius <= env.d_lim:
+                raise ValueError(f"fault visibility must lie in (r_in, d_lim] = ({env.r_in}, {env.d_lim}], got {radius}")
+            out.append(NeighbourGraph(d_lim=radius, r_in=env.r_in, num_sectors=env.num_sectors,
+                                      noise=self.observation_noise, seed=seed + 1))
+        return out
+
+    def apply(self, env, *, seed: int = 0):
+        """``env`` with the env-side faults (itself when there are none)."""
+        transforms = self.transforms(env, seed=seed)
+        return TransformedEnv(env, *transforms) if transforms else env

@@ -1,0 +1,121 @@
+"""``NeighbourGraph``: the visibility graph, radial bins and bin counts of any swarm.
+
+Given per-agent positions ([*B, K, 2] under ``positions_key``) it writes what the
+environments of this package emit: ``("agents", "adjacency")`` [*B, K, K],
+``("agents", "neighbour_bins")`` [*B, K, K] (P = not a neighbour) and the counts of
+neighbours per bin ``("agents", "observation")`` [*B, K, P]. It runs the same function as
+the environments (:func:`swarm_rl.envs.geometry.visible_bins`), so on their own positions it
+reproduces their output exactly. Two fault models are options: Gaussian noise on the
+relative positions each agent measures (then ``("agents", "relative_positions")`` holds the
+noisy offsets) and a visibility radius below the one that defines the bins' geometry.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import Transform
+
+from swarm_rl import keys
+from swarm_rl.envs.geometry import (
+    bin_counts,
+    masked_bins,
+    num_bins,
+    radial_bins,
+    relative_positions,
+    squared_norm,
+    visibility,
+    visible_bins,
+)
+from swarm_rl.transforms._specs import agent_count, finite, set_agent_entry
+
+
+class NeighbourGraph(Transform):
+    """Neighbour graph + radial bins + per-bin counts from per-agent positions.
+
+    Keyword Args:
+        d_lim: visibility radius.
+        r_in: radius of the inner bin, in ``(0, d_lim)``.
+        num_sectors: ring sectors (``P = 1 + num_sectors``).
+        positions_key: where the positions [*B, K, 2] are (default ``("state", "positions")``).
+        observation_key: where the counts go (default ``("agents", "observation")``).
+        noise: standard deviation of the Gaussian noise on every measured offset ``j - i``
+            (independent per ordered pair and step; the graph may then be asymmetric).
+        seed: seed of the noise generator.
+    """
+
+    def __init__(
+        self,
+        *,
+        d_lim: float = 1.0,
+        r_in: float = 0.2,
+        num_sectors: int = 8,
+        positions_key=keys.POSITIONS,
+        observation_key=keys.OBSERVATION,
+        noise: float = 0.0,
+        seed: int = 0,
+    ):
+        if not (isinstance(d_lim, (int, float)) and d_lim > 0):
+            raise ValueError(f"d_lim must be a positive number, got {d_lim!r}")
+        if not (isinstance(r_in, (int, float)) and 0 < r_in < d_lim):
+            raise ValueError(f"r_in must lie in (0, d_lim) = (0, {d_lim}), got {r_in!r}")
+        if not isinstance(num_sectors, int) or num_sectors < 1:
+            raise ValueError(f"num_sectors must be an integer >= 1, got {num_sectors!r}")
+        if not (isinstance(noise, (int, float)) and noise >= 0):
+            raise ValueError(f"noise must be a standard deviation >= 0, got {noise!r}")
+        out_keys = [observation_key, keys.ADJACENCY, keys.NEIGHBOUR_BINS]
+        if noise > 0:
+            out_keys.append(keys.RELATIVE_POSITIONS)
+        super().__init__(in_keys=[positions_key], out_keys=out_keys)
+        self.d_lim, self.r_in, self.num_sectors = float(d_lim), float(r_in), num_sectors
+        self.num_bins = num_bins(num_sectors)
+        self.noise = float(noise)
+        self.generator = torch.Generator().manual_seed(int(seed))
+
+    def graph(self, positions: torch.Tensor) -> dict:
+        """positions [*B, K, 2] -> the out-keys' values."""
+        geometry = {"r_in": self.r_in, "num_sectors": self.num_sectors}
+        observation_key, adjacency_key, bins_key = self.out_keys[:3]
+        if self.noise == 0:
+            view = visible_bins(positions, d_lim=self.d_lim, **geometry)
+            return {observation_key: view.counts, adjacency_key: view.visible, bins_key: view.bins}
+        relative = relative_positions(positions)  # [*B, K, K, 2], j seen from i
+        draw = torch.randn(relative.shape, generator=self.generator, dtype=relative.dtype)
+        relative = relative + self.noise * draw.to(relative.device)
+        visible = visibility(squared_norm(relative), self.d_lim, exclude_self=True)
+        bins = masked_bins(radial_bins(relative, **geometry), visible, self.num_bins)
+        return {
+            observation_key: bin_counts(bins, self.num_bins),
+            adjacency_key: visible,
+            bins_key: bins,
+            keys.RELATIVE_POSITIONS: relative,
+        }
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        positions = finite(next_tensordict.get(self.in_keys[0]), self.in_keys[0])
+        next_tensordict.update(self.graph(positions))
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        k = agent_count(observation_spec, self.in_keys[0])
+        batch, p = tuple(observation_spec.shape), self.num_bins
+        device = observation_spec.device
+        observation_key, adjacency_key, bins_key = self.out_keys[:3]
+        set_agent_entry(observation_spec, observation_key,
+                        Bounded(0, k, shape=(*batch, k, p), dtype=torch.float32, device=device))
+        set_agent_entry(observation_spec, adjacency_key,
+                        Binary(n=k, shape=(*batch, k, k), dtype=torch.bool, device=device))
+        set_agent_entry(observation_spec, bins_key,
+                        Categorical(p + 1, shape=(*batch, k, k), dtype=torch.int64, device=device))
+        if self.noise > 0:
+            set_agent_entry(observation_spec, keys.RELATIVE_POSITIONS,
+                            Unbounded(shape=(*batch, k, k, 2), dtype=torch.float32, device=device))
+        return observation_spec
+
+    def __repr__(self) -> str:
+        return (f"{type(self).__name__}(d_lim={self.d_lim}, r_in={self.r_in}, "
+                f"num_sectors={self.num_sectors}, noise={self.noise}, positions_key={self.in_keys[0]})")
