@@ -43,14 +43,19 @@ def test_every_imported_distribution_is_declared():
     import ast
     import tomllib
 
-    declared = {re.split(r"[<>=!~\[ ]", d)[0].lower()
-                for d in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]}
-    imported = set()
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+
+    def names(requirements):
+        return {re.split(r"[<>=!~\[ ]", d)[0].lower() for d in requirements}
+
+    core, vmas = names(project["dependencies"]), names(project["optional-dependencies"]["vmas"])
     for path in (ROOT / "swarm_rl").rglob("*.py"):
+        imported = set()
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Import):
                 imported |= {alias.name.split(".")[0] for alias in node.names}
             elif isinstance(node, ast.ImportFrom) and node.level == 0:
                 imported.add(node.module.split(".")[0])
-    third_party = imported - set(sys.stdlib_module_names) - {"swarm_rl"}
-    assert third_party <= declared, third_party - declared
+        third_party = imported - set(sys.stdlib_module_names) - {"swarm_rl"}
+        allowed = core | vmas if path.parent.name == "interop" else core  # extras only behind interop/
+        assert third_party <= allowed, (path, third_party - allowed)

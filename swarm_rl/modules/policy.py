@@ -138,15 +138,18 @@ class MessagePassingModule(TensorDictModuleBase):
     ``("agents", "failed")`` (when the key is present) send nothing.
     """
 
-    def __init__(self, net: DistributedPolicyNet, *, channel: MessageChannel | None = None):
+    def __init__(
+        self, net: DistributedPolicyNet, *, channel: MessageChannel | None = None, observation_key=keys.OBSERVATION
+    ):
         super().__init__()
         self.net = net
         self.channel = channel
-        self.in_keys = [keys.OBSERVATION, keys.NEIGHBOUR_BINS, keys.MESSAGE, keys.IS_INIT]
+        self.observation_key = observation_key
+        self.in_keys = [observation_key, keys.NEIGHBOUR_BINS, keys.MESSAGE, keys.IS_INIT]
         self.out_keys = [keys.LOGITS, ("next", *keys.MESSAGE)]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        observation = tensordict.get(keys.OBSERVATION)
+        observation = tensordict.get(self.observation_key)
         inflow = tensordict.get(keys.MESSAGE, None)
         if inflow is None:  # no primer (a plain env): the episode starts without messages
             inflow = observation.new_zeros(*observation.shape[:-1], *self.net.inflow_shape)
@@ -166,11 +169,14 @@ class MessagePassingModule(TensorDictModuleBase):
         return tensordict
 
 
-def make_actor(net: DistributedPolicyNet, *, channel: MessageChannel | None = None) -> ProbabilisticActor:
+def make_actor(
+    net: DistributedPolicyNet, *, channel: MessageChannel | None = None, observation_key=keys.OBSERVATION
+) -> ProbabilisticActor:
     """Samples ``("agents", "action")`` from the logits (mode under deterministic exploration);
-    ``channel`` carries the messages (default: a perfect one)."""
+    ``channel`` carries the messages (default: a perfect one); ``observation_key`` is where
+    the bin counts are (another env's pipeline may keep its own observation)."""
     return ProbabilisticActor(
-        MessagePassingModule(net, channel=channel),
+        MessagePassingModule(net, channel=channel, observation_key=observation_key),
         in_keys={"logits": keys.LOGITS},
         out_keys=[keys.ACTION],
         distribution_class=torch.distributions.Categorical,

@@ -2,10 +2,12 @@
 
 They work on any multi-agent env that emits per-agent positions (the key is an argument):
 the package's environments compute the same quantities with the same functions.
+``WaypointController`` lets the package's discrete policies drive force-controlled envs.
 """
 
+from swarm_rl.transforms.control import WaypointController
 from swarm_rl.transforms.faults import AgentFailure, Faults
 from swarm_rl.transforms.graph import NeighbourGraph
 from swarm_rl.transforms.labels import ExpertLabels
 
-__all__ = ["NeighbourGraph", "ExpertLabels", "AgentFailure", "Faults"]
+__all__ = ["NeighbourGraph", "ExpertLabels", "WaypointController", "AgentFailure", "Faults"]

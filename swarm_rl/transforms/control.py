@@ -1,0 +1,74 @@
+"""``WaypointController``: the package's discrete waypoint actions for envs driven by forces.
+
+A policy of this package picks, per agent, one of ``P`` action centres (hold, or the centre
+of a ring sector). This transform turns that choice into the force the PD controller of the
+package's environments would apply, ``u = clip(kp (w - s) - kd v, u_max)`` with ``w - s``
+the action centre, so a continuous-force simulator (VMAS, for example) integrates the same
+motion. The env's action spec becomes ``Categorical(P)`` per agent.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Categorical, Composite
+from torchrl.envs import Transform
+
+from swarm_rl import keys
+from swarm_rl.envs.dynamics import clip_norm, pd_control
+from swarm_rl.envs.geometry import action_centres, num_bins
+
+
+class WaypointController(Transform):
+    """Discrete action centres in, PD forces out (an inverse transform on the action).
+
+    Keyword Args:
+        d_lim, r_in, num_sectors: the bins' geometry, which fixes the action centres.
+        kp, kd, u_max: PD gains and force limit (the package's defaults).
+        action_key: the action entry, discrete outside and a force [*B, K, 2] inside.
+        velocities_key: per-agent velocities [*B, K, 2] in the env's observation.
+    """
+
+    def __init__(
+        self,
+        *,
+        d_lim: float = 1.0,
+        r_in: float = 0.2,
+        num_sectors: int = 8,
+        kp: float = 4.0,
+        kd: float = 3.0,
+        u_max: float = 3.0,
+        action_key=keys.ACTION,
+        velocities_key=keys.VELOCITIES,
+    ):
+        for name, value in (("kp", kp), ("kd", kd), ("u_max", u_max)):
+            if not (isinstance(value, (int, float)) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
+        super().__init__(in_keys_inv=[action_key], out_keys_inv=[action_key])
+        self.kp, self.kd, self.u_max = float(kp), float(kd), float(u_max)
+        self.velocities_key = velocities_key
+        self.num_bins = num_bins(num_sectors)
+        self.register_buffer("centres", action_centres(r_in=r_in, d_lim=d_lim, num_sectors=num_sectors))
+
+    def force(self, action: torch.Tensor, velocities: torch.Tensor) -> torch.Tensor:
+        """action [*B, K] int64, velocities [*B, K, 2] -> force [*B, K, 2]"""
+        offsets = self.centres.to(velocities.device)[action]
+        return clip_norm(pd_control(offsets, velocities, kp=self.kp, kd=self.kd), self.u_max)
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        key = self.in_keys_inv[0]
+        action = tensordict.get(key)
+        if action.is_floating_point() or ((action < 0) | (action >= self.num_bins)).any():
+            raise ValueError(f"{key!r} must hold action indices in [0, {self.num_bins})")
+        tensordict.set(key, self.force(action.long(), tensordict.get(self.velocities_key)))
+        return tensordict
+
+    def transform_action_spec(self, action_spec: Composite) -> Composite:
+        key = self.in_keys_inv[0]
+        inner = action_spec[key]
+        action_spec[key] = Categorical(self.num_bins, shape=inner.shape[:-1], dtype=torch.int64,
+                                       device=inner.device)
+        return action_spec
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(kp={self.kp}, kd={self.kd}, u_max={self.u_max}, P={self.num_bins})"

@@ -1,0 +1,46 @@
+"""VMAS interop: the learned policy drives VMAS agents exactly as it drives the package's env."""
+
+import runpy
+import sys
+
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs, step_mdp
+
+from swarm_rl import keys
+from swarm_rl.envs import RendezvousEnv
+from swarm_rl.evaluation.policies import load_learned_policy
+
+pytest.importorskip("vmas")
+from swarm_rl.interop.vmas import POSITION, make_vmas_rendezvous, vmas_policy  # noqa: E402
+
+CHECKPOINT = "checkpoints/rendezvous_n25.pt"
+
+
+def test_vmas_env_with_the_transforms_passes_check_env_specs():
+    env = make_vmas_rendezvous(num_agents=5, num_envs=3, seed=0, expert_labels=True)
+    check_env_specs(env)
+    td = env.reset()
+    assert td[keys.NEIGHBOUR_BINS].shape == (3, 5, 5)
+    assert env.action_spec[keys.ACTION].shape == (3, 5)
+
+
+def test_learned_policy_moves_vmas_agents_like_the_package_env():
+    vmas_env = make_vmas_rendezvous(num_agents=6, num_envs=3, seed=1)
+    ours = RendezvousEnv(num_agents=6, batch_size=[3], seed=1, expert_labels=False)
+    td_vmas = vmas_env.reset()
+    td_ours = ours.reset(ours.reset().set(keys.POSITIONS, td_vmas[POSITION].clone()), set_state=True)
+    policy_vmas, policy_ours = vmas_policy(CHECKPOINT), load_learned_policy(CHECKPOINT, ours)
+    with torch.no_grad():
+        for _ in range(8):
+            td_vmas, td_ours = policy_vmas(td_vmas), policy_ours(td_ours)
+            assert torch.equal(td_vmas[keys.ACTION], td_ours[keys.ACTION])
+            td_vmas, td_ours = step_mdp(vmas_env.step(td_vmas)), step_mdp(ours.step(td_ours))
+            torch.testing.assert_close(td_vmas[POSITION], td_ours[keys.POSITIONS], atol=1e-5, rtol=0)
+
+
+def test_example_script_reaches_rendezvous_on_vmas(monkeypatch, capsys):
+    monkeypatch.setattr(sys, "argv", ["vmas_rendezvous.py", "--agents", "8", "--envs", "3", "--steps", "80"])
+    runpy.run_path("examples/vmas_rendezvous.py", run_name="__main__")
+    out = capsys.readouterr().out
+    assert "3/3 swarms met" in out
