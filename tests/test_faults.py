@@ -153,3 +153,17 @@ def test_cli_evaluates_under_faults(tmp_path, capsys):
     assert "rendezvous_n25" in capsys.readouterr().out
     assert main(args[:-2] + ["--fault", "drop=1", "--out", str(tmp_path)]) == 2
     assert "unknown fault 'drop'" in capsys.readouterr().err
+
+
+def test_distributed_laws_read_the_measured_offsets_when_given():
+    from swarm_rl.envs.geometry import relative_positions
+    from swarm_rl.experts.laws import averaging_law, circumcenter_law
+
+    td = _env(k=8).reset()
+    positions, adjacency = td[keys.POSITIONS], td[keys.ADJACENCY]
+    centres = _env().action_centres
+    exact = relative_positions(positions)
+    for law in (circumcenter_law, averaging_law):
+        assert torch.equal(law(positions, adjacency, centres, relative=exact), law(positions, adjacency, centres))
+        shifted = law(positions, adjacency, centres, relative=exact + 0.3)
+        assert not torch.equal(shifted, law(positions, adjacency, centres))
