@@ -1,4 +1,4 @@
-"""Command line: ``swarm-rl train``, ``swarm-rl evaluate`` and ``swarm-rl render``."""
+"""Command line: ``swarm-rl train``, ``evaluate``, ``render`` and ``export``."""
 
 from __future__ import annotations
 
@@ -85,6 +85,14 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--frames", type=_int_list, help="steps drawn in the PNG (default: 4 spread over the episode)")
     rd.add_argument("--max-steps", type=int, default=None, help="steps to simulate (default: until done)")
     rd.add_argument("--fps", type=int, default=8)
+
+    ex = sub.add_parser("export", help="export one agent's network (and its metadata) for a robot")
+    ex.add_argument("checkpoint", type=Path, help="a learned checkpoint or policy file (.pt)")
+    ex.add_argument("--out", type=Path, default=Path("agent.pt2"),
+                    help="program file: .pt2 (torch.export), .pt (TorchScript) or .onnx; "
+                         "the metadata goes to <out>.json")
+    ex.add_argument("--format", choices=["export", "torchscript", "onnx"],
+                    help="default: from the suffix of --out")
     return parser
 
 
@@ -128,6 +136,13 @@ def _render(args) -> None:
     print(f"{args.task} / {args.policy} / K = {args.agents}: {outcome}; wrote {gif}, {png}")
 
 
+def _export(args) -> None:
+    from swarm_rl.export import export_agent
+
+    program, meta = export_agent(args.checkpoint, args.out, format=args.format)
+    print(f"wrote {program}, {meta}")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if getattr(args, "threads", 1) < 1:
@@ -135,7 +150,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     torch.set_num_threads(getattr(args, "threads", 1))
     try:
-        {"train": _train, "evaluate": _evaluate, "render": _render}[args.command](args)
+        commands = {"train": _train, "evaluate": _evaluate, "render": _render, "export": _export}
+        commands[args.command](args)
     except ValueError as error:
         print(f"swarm-rl: error: {error}", file=sys.stderr)
         return 2

@@ -1,0 +1,148 @@
+"""Export one agent's network for a robot: a program file and a JSON file of what it needs.
+
+The program is the single-agent function of a learned policy,
+
+    (observation [obs_dim], inflow [*inflow_shape]) -> (probs [P], outflow [P, n]),
+
+saved with ``torch.export`` (``.pt2``, load with ``torch.export.load(path).module()``),
+TorchScript (``.pt``, ``torch.jit.load``) or, when the ``onnx`` package is installed, ONNX
+(``.onnx``). Next to it, ``<program>.json`` holds the metadata a robot needs to build the
+inputs and use the outputs: the task, ``P``, ``n``, the aggregation of the inflow, the
+binning geometry (``d_lim``, ``r_in``, ``num_sectors``) and the action centres.
+``examples/onboard_agent.py`` runs one robot from these two files alone.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+import pickle
+import warnings
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from swarm_rl.envs import make_env
+from swarm_rl.modules.policy import DistributedPolicyNet
+from swarm_rl.trainers import checkpoint as ckpt
+
+FORMAT = "swarm-rl-agent/1"
+SUFFIXES = {"export": ".pt2", "torchscript": ".pt", "onnx": ".onnx"}
+OBSERVATION_BLOCKS = {
+    "rendezvous": ["agents"],
+    "particle_assignment": ["agents", "covered_targets", "uncovered_targets"],
+}
+
+
+class AgentNet(nn.Module):
+    """One agent's step of a :class:`DistributedPolicyNet`, with probabilities out.
+
+    observation [obs_dim], inflow [*inflow_shape] -> probs [P], outflow [P, n]
+    """
+
+    def __init__(self, net: DistributedPolicyNet):
+        super().__init__()
+        self.net = net
+
+    def forward(self, observation: torch.Tensor, inflow: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        logits, outflow = self.net(observation, inflow)
+        return torch.softmax(logits, dim=-1), outflow
+
+
+def metadata_path(program: str | Path) -> Path:
+    """Where the metadata of a program file lives: ``agent.pt2`` -> ``agent.pt2.json``."""
+    return Path(f"{program}.json")
+
+
+def load_policy(path: str | Path) -> dict:
+    """A checkpoint or policy file as a payload, with a ValueError naming what is wrong."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"checkpoint {str(path)!r} does not exist")
+    try:
+        payload = ckpt.load(path)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, UnicodeDecodeError, AttributeError):
+        raise ValueError(f"{str(path)!r} is not a swarm-rl checkpoint (torch.load cannot read it)") from None
+    missing = [name for name in ("task", "net", "state_dict", "env_params") if name not in payload]
+    if missing:
+        raise ValueError(f"{str(path)!r} holds no learned policy (missing {', '.join(missing)})")
+    return payload
+
+
+def program_format(out: str | Path, format: str | None) -> str:
+    """The export format, from ``format`` or else from the suffix of ``out``; a ValueError
+    names a suffix that does not fit."""
+    suffix = Path(out).suffix
+    if format is None:
+        by_suffix = {s: f for f, s in SUFFIXES.items()}
+        if suffix not in by_suffix:
+            allowed = ", ".join(f"{s} ({f})" for f, s in SUFFIXES.items())
+            raise ValueError(f"--out must end in one of {allowed}, got {str(out)!r}")
+        return by_suffix[suffix]
+    if format not in SUFFIXES:
+        raise ValueError(f"format must be one of {sorted(SUFFIXES)}, got {format!r}")
+    if suffix != SUFFIXES[format]:
+        raise ValueError(f"--out must end in {SUFFIXES[format]} for format {format!r}, got {str(out)!r}")
+    return format
+
+
+def agent_metadata(payload: dict, net: DistributedPolicyNet, *, format: str, program: Path, source: Path) -> dict:
+    """Everything besides the program that one robot needs (JSON-serialisable)."""
+    geometry = {k: payload["env_params"][k] for k in ("d_lim", "r_in", "num_sectors")}
+    params = dict((payload.get("config") or {}).get("env", {}).get("params", {}))
+    env = make_env(payload["task"], num_agents=2, batch_size=[1], seed=0, expert_labels=False,
+                   **{**params, **geometry})
+    meta = {
+        "format": FORMAT,
+        "program": {"file": program.name, "format": format},
+        "task": payload["task"],
+        "obs_dim": net.obs_dim,
+        "observation_blocks": OBSERVATION_BLOCKS[payload["task"]],
+        "num_bins": net.num_bins,
+        "comm_size": net.comm_size,
+        "aggregate": net.aggregate,
+        "inflow_shape": list(net.inflow_shape),
+        "self_messages": net.self_messages,
+        **geometry,
+        "action_centres": env.action_centres.tolist(),
+        "eps": env.eps,
+        "source": {"checkpoint": source.name, "sha256": hashlib.sha256(source.read_bytes()).hexdigest(),
+                   "iteration": payload.get("iteration")},
+        "versions": ckpt.library_versions(),
+    }
+    return meta
+
+
+def _save_program(agent: AgentNet, example: tuple[torch.Tensor, torch.Tensor], out: Path, format: str) -> None:
+    if format == "export":
+        torch.export.save(torch.export.export(agent, example), out)
+    elif format == "torchscript":
+        torch.jit.save(torch.jit.trace(agent, example), out)
+    else:
+        if importlib.util.find_spec("onnx") is None:  # optional: not a dependency of swarm-rl
+            raise ValueError("ONNX export needs the onnx package (pip install onnx)")
+        with warnings.catch_warnings():  # the TorchScript-based exporter needs only onnx
+            warnings.simplefilter("ignore", DeprecationWarning)
+            torch.onnx.export(agent, example, out, dynamo=False, input_names=["observation", "inflow"],
+                              output_names=["probs", "outflow"])
+
+
+@torch.no_grad()
+def export_agent(checkpoint: str | Path, out: str | Path, *, format: str | None = None) -> tuple[Path, Path]:
+    """Write the single-agent program of ``checkpoint`` to ``out`` and its metadata next to
+    it; returns both paths. ``format`` (``export``, ``torchscript`` or ``onnx``) defaults to
+    the one of ``out``'s suffix."""
+    out = Path(out)
+    format = program_format(out, format)
+    payload = load_policy(checkpoint)
+    net = ckpt.build_net(payload).requires_grad_(False)
+    agent = AgentNet(net).eval()
+    example = (torch.zeros(net.obs_dim), torch.zeros(*net.inflow_shape))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    _save_program(agent, example, out, format)
+    meta = agent_metadata(payload, net, format=format, program=out, source=Path(checkpoint))
+    meta_path = metadata_path(out)
+    meta_path.write_text(json.dumps(meta, indent=2) + "\n")
+    return out, meta_path
