@@ -100,6 +100,13 @@ def test_onnx_agent_reproduces_the_module_on_random_inputs(tmp_path):
     torch.testing.assert_close(torch.from_numpy(np.stack([f for _, f in outputs])), outflow, rtol=0, atol=1e-5)
 
 
+def test_onnx_export_without_onnx_names_the_missing_package(tmp_path, monkeypatch):
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "onnx" else find_spec(name, *a))
+    with pytest.raises(ValueError, match="ONNX export needs the onnx package"):
+        export_agent(ROOT / "checkpoints" / "rendezvous_n0.pt", tmp_path / "agent.onnx")
+
+
 @pytest.mark.parametrize("name", CHECKPOINTS)
 def test_metadata_describes_the_agent_and_its_task(exported, name):
     program = exported(name, "export")
