@@ -128,12 +128,25 @@ def test_the_expert_plans_for_the_working_agents():
     assert not torch.equal(expected, rendezvous_expert(td[keys.POSITIONS], env.action_centres))
 
 
+def test_agents_failing_at_the_start_are_left_out_from_the_reset_on():
+    env = TransformedEnv(_env(k=10), AgentFailure(fraction=0.3, at_step=0, seed=4))
+    td = env.reset()
+    from swarm_rl.experts.laws import rendezvous_expert
+
+    assert td[keys.FAILED].sum(-1).eq(3).all()
+    assert torch.equal(td[keys.EXPERT_ACTION], rendezvous_expert(td[keys.POSITIONS], env.action_centres,
+                                                                 failed=td[keys.FAILED]))
+    partial = env.reset(td.set(keys.RESET, torch.tensor([[True], [False], [False]])))
+    assert torch.equal(partial[keys.FAILURE_STEP][1:], td[keys.FAILURE_STEP][1:])  # other rows keep theirs
+
+
 def test_faults_parse_and_reject_bad_values_naming_the_field():
     faults = Faults.parse(["message_dropout=0.2", "agent_failure=0.1", "failure_step=5"])
     assert faults == Faults(message_dropout=0.2, agent_failure=0.1, failure_step=5)
     for pair, field in [("message_dropout=1.5", "message_dropout"), ("agent_failure=1", "agent_failure"),
                         ("message_noise=-1", "message_noise"), ("failure_step=0.5", "failure_step"),
-                        ("loss=0.1", "unknown fault 'loss'"), ("visibility", "NAME=VALUE")]:
+                        ("loss=0.1", "unknown fault 'loss'"), ("visibility", "NAME=VALUE"),
+                        ("failure_step=5", "needs agent_failure")]:
         with pytest.raises(ValueError, match=field):
             Faults.parse([pair])
     pa = make_env("particle_assignment", num_agents=3, batch_size=[1], seed=0)

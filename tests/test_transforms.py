@@ -6,7 +6,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.data import Composite, LazyTensorStorage, TensorDictReplayBuffer, Unbounded
-from torchrl.envs import Compose, EnvBase, ParallelEnv, SerialEnv, TransformedEnv
+from torchrl.envs import Compose, EnvBase, ParallelEnv, SerialEnv, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from swarm_rl import keys
@@ -24,12 +24,17 @@ TRANSFORMS = {
 }
 
 
-def _composed():
-    return Compose(AgentFailure(fraction=0.4, at_step=1), NeighbourGraph(noise=0.05), ExpertLabels(task="rendezvous"))
+def _composed(seed=0):
+    return Compose(AgentFailure(fraction=0.4, at_step=1, seed=seed), NeighbourGraph(noise=0.05, seed=seed),
+                   ExpertLabels(task="rendezvous"))
 
 
-def _env(transform, *, task="rendezvous", batch=B, labels=True):
-    return TransformedEnv(make_env(task, num_agents=K, batch_size=[batch], seed=0, expert_labels=labels), transform)
+def _env(transform, *, task="rendezvous", batch=B, labels=True, seed=0):
+    return TransformedEnv(make_env(task, num_agents=K, batch_size=[batch], seed=seed, expert_labels=labels), transform)
+
+
+def _worker(seed):
+    return _env(_composed(seed), seed=seed)
 
 
 def _finite(td: TensorDict) -> None:
@@ -59,12 +64,18 @@ def test_composed_transforms_pass_check_env_specs():
 
 @pytest.mark.parametrize("wrapper", [SerialEnv, ParallelEnv])
 def test_transforms_work_inside_batched_envs(wrapper):
-    env = wrapper(2, functools.partial(_env, _composed()))
+    env = wrapper(2, [functools.partial(_worker, 0), functools.partial(_worker, 1)])
     try:
         check_env_specs(env)
-        td = env.rollout(3, break_when_any_done=False)
-        assert td[keys.NEIGHBOUR_BINS].shape == (2, B, 3, K, K)
+        td = env.rollout(4, break_when_any_done=False)
+        assert td[keys.NEIGHBOUR_BINS].shape == (2, B, 4, K, K)
         _finite(td)
+        failed = td[keys.FAILED]  # [2, B, T, K]: 2 of 5 agents fail at step 1, in every worker
+        started = td[keys.STEP_COUNT].squeeze(-1) >= 1  # (an episode that ends restarts at step 0)
+        assert torch.equal(failed.sum(-1), torch.where(started, 2, 0))
+        moved = (td["next", *keys.POSITIONS] - td[keys.POSITIONS]).norm(dim=-1)
+        assert (moved[failed] == 0).all()
+        assert not torch.equal(failed[0], failed[1])  # workers with their own seeds draw their own faults
     finally:
         env.close()
 
@@ -155,6 +166,18 @@ def test_transforms_drop_into_another_multi_agent_env():
     td = env.rollout(3)
     assert td[keys.OBSERVATION].shape == (2, 3, 4, 9)
     assert torch.equal(td[keys.OBSERVATION].sum(-1), td[keys.ADJACENCY].sum(-1).float())
+
+
+def test_agent_failure_holds_failed_agents_of_another_env():
+    env = TransformedEnv(_WalkEnv(k=6, batch=3), Compose(
+        StepCounter(), AgentFailure(fraction=0.5, at_step=0, seed=2, action_key=("agents", "move"))))
+    env.set_seed(0)
+    check_env_specs(env)
+    td = env.rollout(5)  # random moves
+    failed = td[keys.FAILED]
+    moved = (td["next", "agents", "position"] - td["agents", "position"]).norm(dim=-1)
+    assert failed.sum(-1).eq(3).all()
+    assert (moved[failed] == 0).all() and (moved[~failed] > 0).all()
 
 
 def test_transform_arguments_are_validated_naming_the_field():

@@ -25,6 +25,18 @@ def test_vmas_env_with_the_transforms_passes_check_env_specs():
     assert env.action_spec[keys.ACTION].shape == (3, 5)
 
 
+def test_vmas_rollouts_round_trip_through_a_replay_buffer():
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+    env = make_vmas_rendezvous(num_agents=4, num_envs=2, seed=0, expert_labels=True)
+    td = env.rollout(3, vmas_policy(CHECKPOINT), break_when_any_done=False).reshape(-1)
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(20), batch_size=4)
+    buffer.extend(td)
+    stored = buffer[torch.arange(len(td))]
+    for key in (keys.ACTION, keys.NEIGHBOUR_BINS, keys.EXPERT_ACTION, POSITION):
+        assert torch.equal(stored.get(key), td.get(key)), key
+
+
 def test_learned_policy_moves_vmas_agents_like_the_package_env():
     vmas_env = make_vmas_rendezvous(num_agents=6, num_envs=3, seed=1)
     ours = RendezvousEnv(num_agents=6, batch_size=[3], seed=1, expert_labels=False)

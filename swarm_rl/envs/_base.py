@@ -250,7 +250,8 @@ class SwarmEnv(EnvBase):
         else:
             fresh = self._sample_valid(len(rows))
         fresh["step_count"] = torch.zeros(len(rows), 1, dtype=torch.int64, device=self.device)
-        fresh_out = self._output(fresh)
+        failure_step = None if tensordict is None else self._checked_failures(tensordict.get(keys.FAILURE_STEP, None))
+        fresh_out = self._output(fresh, None if failure_step is None else failure_step[rows] <= 0)
         for name in ("done", "terminated", "truncated"):  # an episode never starts done
             fresh_out[name] = torch.zeros_like(fresh_out[name])
         if self._last is None or len(rows) == self.batch_size[0]:

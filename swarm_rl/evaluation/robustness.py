@@ -50,7 +50,7 @@ def fault_sweep(
     rows = []
     for fault, values in (levels or LEVELS).items():
         for level in values:
-            extra = {"failure_step": failure_step} if fault == "agent_failure" else {}
+            extra = {"failure_step": failure_step} if fault == "agent_failure" and level else {}
             faults = Faults(**{fault: level}, **extra)
             cells = evaluate(task="rendezvous", policies=policies, agents=[num_agents], trials=trials,
                              seed=seed, faults=faults, make_policy=make_policy, progress=progress)
@@ -60,8 +60,7 @@ def fault_sweep(
 
 def degradation(rows: list[dict], policy: str, fault: str) -> dict[str, float]:
     """Convergence-rate drop (points) and mean-time ratio from no fault to the worst level."""
-    cells = sorted((r for r in rows if r["policy"] == policy and r["fault"] == fault),
-                   key=lambda r: LEVELS[fault].index(r["level"]) if r["level"] in LEVELS[fault] else r["level"])
+    cells = [r for r in rows if r["policy"] == policy and r["fault"] == fault]  # in sweep order
     first, last = cells[0], cells[-1]
     ratio = last["mean_time"] / first["mean_time"] if first["mean_time"] else math.nan
     return {"cr_drop": first["convergence_rate"] - last["convergence_rate"], "time_ratio": ratio,

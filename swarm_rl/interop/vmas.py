@@ -117,10 +117,11 @@ def make_vmas_rendezvous(
     return TransformedEnv(base, Compose(*transforms))
 
 
-def vmas_policy(checkpoint: str | Path):
-    """The checkpoint's rendezvous policy, reading the bins that ``make_vmas_rendezvous`` writes."""
+def vmas_policy(checkpoint: str | Path, *, num_sectors: int = 8):
+    """The checkpoint's rendezvous policy, reading the bins that ``make_vmas_rendezvous``
+    writes (with the same ``num_sectors``; a mismatch is a clear error)."""
     from swarm_rl.trainers.checkpoint import build_net, check_compatible, load
 
     payload = load(checkpoint)
-    check_compatible(payload, task="rendezvous", num_bins=1 + 8, obs_dim=9)
+    check_compatible(payload, task="rendezvous", num_bins=1 + num_sectors, obs_dim=1 + num_sectors)
     return make_actor(build_net(payload), observation_key=BIN_COUNTS)

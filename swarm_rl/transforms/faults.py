@@ -15,10 +15,11 @@
 from __future__ import annotations
 
 import ast
+import math
 from dataclasses import dataclass, fields
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import Transform, TransformedEnv
 
@@ -32,10 +33,10 @@ NEVER = torch.iinfo(torch.int64).max  # failure step of an agent that never fail
 def failure_steps(
     shape: tuple[int, ...], *, fraction: float, at_step: int, generator: torch.Generator
 ) -> torch.Tensor:
-    """[*B, K] int64 (``shape``): ``round(fraction * K)`` random agents per swarm fail at
-    ``at_step`` (at most ``K - 1``: one agent keeps working), the others never."""
+    """[*B, K] int64 (``shape``): ``fraction * K`` random agents per swarm (rounded half up,
+    at most ``K - 1``: one agent keeps working) fail at ``at_step``, the others never."""
     num_agents = shape[-1]
-    failing = min(round(fraction * num_agents), num_agents - 1)
+    failing = min(math.floor(fraction * num_agents + 0.5), num_agents - 1)
     rank = torch.rand(shape, generator=generator).argsort(-1).argsort(-1)
     return torch.where(rank < failing, at_step, NEVER)
 
@@ -43,22 +44,33 @@ def failure_steps(
 class AgentFailure(Transform):
     """A fraction ``f`` of the agents fails at step ``at_step`` of every episode.
 
-    Writes ``("agents", "failure_step")`` (drawn at reset, carried between steps, fed back
-    to the env, which freezes the agents) and ``("agents", "failed")`` (failed by now).
+    The failure steps ``("agents", "failure_step")`` are drawn before every reset and handed
+    to the env with it, carried between steps and fed back to the env at every step (they are
+    part of the env's state spec); ``("agents", "failed")`` says who has failed by now. The
+    package's envs stop a failed agent at once and leave it out of the goal and the expert's
+    plan. On any other env the transform replaces a failed agent's action (an inverse
+    transform): integer actions by ``hold_action``, continuous ones by zeros. In a
+    ``Compose`` with an action transform such as ``WaypointController``, put
+    ``AgentFailure`` after it, so that it sees the discrete action first.
 
     Keyword Args:
-        fraction: ``f`` in ``[0, 1)``; ``round(f K)`` agents per swarm fail.
+        fraction: ``f`` in ``[0, 1)``; ``f K`` agents per swarm fail (rounded half up).
         at_step: the step at which they fail (0: from the start).
-        seed: seed of the draw of which agents fail.
+        seed: seed of the draw of which agents fail. Copies of the transform (one per
+            worker of a ``SerialEnv``/``ParallelEnv``) draw alike unless given distinct seeds.
+        action_key: the per-agent action replaced for failed agents.
+        hold_action: the integer action of a failed agent (0 is "hold" in this package).
     """
 
-    def __init__(self, *, fraction: float, at_step: int = 0, seed: int = 0):
+    def __init__(self, *, fraction: float, at_step: int = 0, seed: int = 0, action_key=keys.ACTION,
+                 hold_action: int = 0):
         if not (isinstance(fraction, (int, float)) and 0.0 <= fraction < 1.0):
             raise ValueError(f"fraction must lie in [0, 1), got {fraction!r}")
         if not isinstance(at_step, int) or at_step < 0:
             raise ValueError(f"at_step must be an integer >= 0, got {at_step!r}")
-        super().__init__(in_keys=[keys.STEP_COUNT], out_keys=[keys.FAILURE_STEP, keys.FAILED])
-        self.fraction, self.at_step = float(fraction), at_step
+        super().__init__(in_keys=[keys.STEP_COUNT], out_keys=[keys.FAILURE_STEP, keys.FAILED],
+                         in_keys_inv=[action_key], out_keys_inv=[action_key])
+        self.fraction, self.at_step, self.hold_action = float(fraction), at_step, int(hold_action)
         self.generator = torch.Generator().manual_seed(int(seed))
 
     def _failed(self, tensordict: TensorDictBase, failure_step: torch.Tensor) -> TensorDictBase:
@@ -66,18 +78,33 @@ class AgentFailure(Transform):
         tensordict.set(keys.FAILED, tensordict.get(keys.STEP_COUNT) >= failure_step)
         return tensordict
 
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        shape = tensordict_reset.get(keys.AGENTS).shape  # [*B, K]
+    def _reset_env_preprocess(self, tensordict: TensorDictBase | None) -> TensorDictBase:
+        shape = (*self.parent.batch_size, self.parent.full_observation_spec[keys.AGENTS].shape[-1])
+        if tensordict is None:
+            tensordict = TensorDict(batch_size=self.parent.batch_size, device=self.parent.device)
         fresh = failure_steps(shape, fraction=self.fraction, at_step=self.at_step,
-                              generator=self.generator).to(tensordict_reset.device)
-        previous = tensordict.get(keys.FAILURE_STEP, None) if tensordict is not None else None
-        reset = tensordict.get(keys.RESET, None) if tensordict is not None else None
+                              generator=self.generator).to(tensordict.device)
+        previous, reset = tensordict.get(keys.FAILURE_STEP, None), tensordict.get(keys.RESET, None)
         if previous is not None and reset is not None:  # partial reset: other rows keep theirs
             fresh = torch.where(reset.reshape(*shape[:-1], 1), fresh, previous)
-        return self._failed(tensordict_reset, fresh)
+        tensordict.set(keys.FAILURE_STEP, fresh)
+        return tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._failed(tensordict_reset, tensordict.get(keys.FAILURE_STEP))
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         return self._failed(next_tensordict, tensordict.get(keys.FAILURE_STEP))
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        failed, key = tensordict.get(keys.FAILED, None), self.in_keys_inv[0]
+        action = tensordict.get(key, None)
+        if failed is None or action is None or not failed.any():
+            return tensordict
+        mask = failed.reshape(*failed.shape, *([1] * (action.ndim - failed.ndim)))
+        held = 0.0 if action.is_floating_point() else self.hold_action
+        tensordict.set(key, torch.where(mask, torch.as_tensor(held, dtype=action.dtype), action))
+        return tensordict
 
     def _specs(self, spec: Composite, k: int) -> None:
         shape = (*spec.shape, k)
@@ -129,6 +156,8 @@ class Faults:
                 raise ValueError(f"fault {name} must be a number >= 0, got {value!r}")
         if not isinstance(self.failure_step, int) or self.failure_step < 0:
             raise ValueError(f"fault failure_step must be an integer >= 0, got {self.failure_step!r}")
+        if self.failure_step and not self.agent_failure:
+            raise ValueError("fault failure_step needs agent_failure > 0")
 
     @classmethod
     def parse(cls, pairs: list[str]) -> Faults:
@@ -152,10 +181,11 @@ class Faults:
         return any(getattr(self, f.name) for f in fields(self) if f.name != "failure_step")
 
     def channel(self, *, seed: int = 0) -> MessageChannel | None:
-        """The message channel of a learned policy under these faults (``None``: perfect)."""
+        """The message channel of a learned policy under these faults (``None``: perfect).
+        Each fault draws from its own generator (seeds ``seed``, ``seed + 1``, ``seed + 2``)."""
         if not (self.message_dropout or self.message_noise):
             return None
-        return MessageChannel(dropout=self.message_dropout, noise=self.message_noise, seed=seed)
+        return MessageChannel(dropout=self.message_dropout, noise=self.message_noise, seed=seed + 2)
 
     def transforms(self, env, *, seed: int = 0) -> list[Transform]:
         """The env-side transforms of these faults for one of the package's envs."""
