@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import ast
 import inspect
 import sys
 from pathlib import Path
@@ -27,22 +26,12 @@ def _int_list(text: str) -> list[int]:
 def env_options(task: str, pairs: list[str]) -> dict:
     """``["eps=0.5", "horizon=300"]`` -> keyword arguments of the task's environment."""
     from swarm_rl.envs import TASKS, SwarmEnv
+    from swarm_rl.options import parse_pairs
 
     allowed = set(inspect.signature(TASKS[task].__init__).parameters)
     allowed |= set(inspect.signature(SwarmEnv.__init__).parameters)
     allowed -= {"self", "kwargs", "num_agents", "batch_size", "seed", "expert_labels"}
-    options = {}
-    for pair in pairs:
-        name, sep, value = pair.partition("=")
-        if not sep:
-            raise ValueError(f"--env expects NAME=VALUE, got {pair!r}")
-        if name not in allowed:
-            raise ValueError(f"unknown --env option {name!r} for {task}; allowed: {', '.join(sorted(allowed))}")
-        try:
-            options[name] = ast.literal_eval(value)
-        except (ValueError, SyntaxError):
-            options[name] = value
-    return options
+    return parse_pairs(pairs, allowed=allowed, flag="--env", what=f"--env option for {task}")
 
 
 def _common(parser: argparse.ArgumentParser) -> None:

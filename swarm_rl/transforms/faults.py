@@ -14,7 +14,6 @@
 
 from __future__ import annotations
 
-import ast
 import math
 from dataclasses import dataclass, fields
 
@@ -25,6 +24,7 @@ from torchrl.envs import Transform, TransformedEnv
 
 from swarm_rl import keys
 from swarm_rl.modules.channel import MessageChannel
+from swarm_rl.options import parse_pairs
 from swarm_rl.transforms.graph import NeighbourGraph
 
 NEVER = torch.iinfo(torch.int64).max  # failure step of an agent that never fails
@@ -163,17 +163,7 @@ class Faults:
     def parse(cls, pairs: list[str]) -> Faults:
         """``["message_dropout=0.2", "agent_failure=0.1"]`` -> ``Faults``; unknown names rejected."""
         names = {f.name for f in fields(cls)}
-        values = {}
-        for pair in pairs:
-            name, sep, text = pair.partition("=")
-            if not sep:
-                raise ValueError(f"--fault expects NAME=VALUE, got {pair!r}")
-            if name not in names:
-                raise ValueError(f"unknown fault {name!r}; known: {', '.join(sorted(names))}")
-            try:
-                values[name] = ast.literal_eval(text)
-            except (ValueError, SyntaxError):
-                raise ValueError(f"fault {name} needs a number, got {text!r}") from None
+        values = parse_pairs(pairs, allowed=names, flag="--fault", what="fault", numbers_only=True)
         return cls(**values)
 
     @property
