@@ -21,11 +21,18 @@ from torchrl.envs import EnvBase
 from swarm_rl import keys
 from swarm_rl.envs.dynamics import clip_norm, double_integrator, pd_control
 from swarm_rl.envs.geometry import action_centres, num_bins
+from swarm_rl.envs import rewards
 
 
 def _positive(name: str, value: float) -> float:
     if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
         raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    return float(value)
+
+
+def _non_negative(name: str, value: float) -> float:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
     return float(value)
 
 
@@ -58,6 +65,8 @@ class SwarmEnv(EnvBase):
         disc_radius: initial swarm radius at ``K = 10``; it grows as ``sqrt(K / 10)`` so the
             density is the same for every ``K``.
         horizon: steps after which an episode is truncated.
+        step_penalty: reward ``-step_penalty`` for every step after which the goal does
+            not hold (default 1; the tasks add their own terms, :mod:`swarm_rl.envs.rewards`).
         expert_labels: emit the centralized expert's action at every step.
         max_resample: rounds of rejection sampling before a reset gives up.
         device: torch device of every tensor.
@@ -82,6 +91,7 @@ class SwarmEnv(EnvBase):
         u_max: float = 3.0,
         disc_radius: float = 1.0,
         horizon: int = 500,
+        step_penalty: float = 1.0,
         expert_labels: bool = True,
         max_resample: int = 1000,
         device: torch.device | str | None = None,
@@ -98,6 +108,7 @@ class SwarmEnv(EnvBase):
             raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}")
         if not isinstance(max_resample, int) or max_resample < 1:
             raise ValueError(f"max_resample must be an integer >= 1, got {max_resample!r}")
+        self.step_penalty = _non_negative("step_penalty", step_penalty)
         super().__init__(device=device or "cpu", batch_size=_batch_size(batch_size))
         self.num_agents = num_agents
         self.r_in = float(r_in)
@@ -144,6 +155,11 @@ class SwarmEnv(EnvBase):
 
     def _expert(self, state: TensorDict) -> torch.Tensor:
         raise NotImplementedError
+
+    def _reward(self, state: TensorDict, obs: dict, terminated: torch.Tensor, previous: TensorDict | None) -> torch.Tensor:
+        """[n, 1] team reward of arriving in ``state`` (metrics ``obs``) from the output
+        ``previous`` (``None`` at a reset, where the reward is never emitted)."""
+        return rewards.step_penalty(terminated, self.step_penalty)
 
     def _control(self, state: TensorDict, offsets: torch.Tensor) -> torch.Tensor:
         return pd_control(offsets, state["velocities"], kp=self.kp, kd=self.kd)
@@ -268,17 +284,18 @@ class SwarmEnv(EnvBase):
             {"positions": positions, "velocities": velocities, "step_count": state["step_count"] + 1}
         )
         self._physics = physics
-        self._last = self._output(physics)
+        self._last = self._output(physics, previous=self._last)
         return self._last
 
-    def _output(self, state: TensorDict) -> TensorDict:
-        """Everything the env emits about a batch of states (any batch size ``[n]``)."""
+    def _output(self, state: TensorDict, previous: TensorDict | None = None) -> TensorDict:
+        """Everything the env emits about a batch of states (any batch size ``[n]``);
+        ``previous`` is the output of the states they were stepped from."""
         obs = self._observe(state)
         terminated = obs.pop("goal").unsqueeze(-1)  # [n, 1]
         truncated = state["step_count"] >= self.horizon
         k = self.num_agents
         agents = {name: obs.pop(name) for name in ("observation", "adjacency", "neighbour_bins")}
-        agents["reward"] = torch.where(terminated, 0.0, -1.0).unsqueeze(-1).expand(-1, k, 1)
+        agents["reward"] = self._reward(state, obs, terminated, previous).unsqueeze(-2).expand(-1, k, 1)
         if self.expert_labels:
             agents["expert_action"] = self._expert(state)
         return TensorDict(

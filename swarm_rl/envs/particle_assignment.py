@@ -8,9 +8,10 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import Unbounded
 
-from swarm_rl.envs._base import SwarmEnv, _positive, sample_disc
+from swarm_rl.envs._base import SwarmEnv, _non_negative, _positive, sample_disc
 from swarm_rl.envs.dynamics import pd_control, repulsion
 from swarm_rl.envs.geometry import is_connected, pairwise_squared_distances, visibility, visible_bins
+from swarm_rl.envs.rewards import assignment_reward
 from swarm_rl.experts.laws import assignment_expert
 
 
@@ -25,12 +26,19 @@ class ParticleAssignmentEnv(SwarmEnv):
     radii away in a random direction; a start needs both visibility graphs connected, at
     least one agent seeing a target, and some target uncovered.
 
+    Reward (team, every agent gets it): ``-step_penalty`` per step until every target is
+    covered, ``cover_reward`` per newly covered target and ``-collision_penalty`` per pair
+    of agents closer than ``collision_radius`` (:func:`swarm_rl.envs.rewards.assignment_reward`).
+
     Keyword Args:
         eps: cover radius (default 0.35, above the radius within which the nearest action
             to a target is "hold", so an agent that stops at its target covers it).
         safety_radius: range of the repulsive potential field (default 0.15).
         repulsion_gain: largest repulsive force (default 3.0).
         target_offset: distance between the two discs' centres, in disc radii (default 1.0).
+        cover_reward: reward per newly covered target (default 0).
+        collision_penalty: penalty per pair of agents closer than ``collision_radius`` (default 0).
+        collision_radius: distance below which two agents count as colliding (default 0.1).
         **kwargs: see :class:`~swarm_rl.envs._base.SwarmEnv`.
     """
 
@@ -45,6 +53,9 @@ class ParticleAssignmentEnv(SwarmEnv):
         safety_radius: float = 0.15,
         repulsion_gain: float = 3.0,
         target_offset: float = 1.0,
+        cover_reward: float = 0.0,
+        collision_penalty: float = 0.0,
+        collision_radius: float = 0.1,
         **kwargs,
     ):
         self.eps = _positive("eps", eps)
@@ -53,6 +64,9 @@ class ParticleAssignmentEnv(SwarmEnv):
         if not (isinstance(target_offset, (int, float)) and target_offset >= 0):
             raise ValueError(f"target_offset must be a number >= 0, got {target_offset!r}")
         self.target_offset = float(target_offset)
+        self.cover_reward = _non_negative("cover_reward", cover_reward)
+        self.collision_penalty = _non_negative("collision_penalty", collision_penalty)
+        self.collision_radius = _positive("collision_radius", collision_radius)
         super().__init__(num_agents=num_agents, **kwargs)
 
     def _state_keys(self) -> tuple[str, ...]:
@@ -105,6 +119,15 @@ class ParticleAssignmentEnv(SwarmEnv):
         pd = pd_control(offsets, state["velocities"], kp=self.kp, kd=self.kd)
         return pd + repulsion(
             state["positions"], safety_radius=self.safety_radius, gain=self.repulsion_gain
+        )
+
+    def _reward(self, state, obs, terminated, previous) -> torch.Tensor:
+        covered = obs["num_covered"]
+        return assignment_reward(
+            terminated=terminated, covered=covered,
+            previous_covered=covered if previous is None else previous["num_covered"],
+            positions=state["positions"], step_weight=self.step_penalty, cover_weight=self.cover_reward,
+            collision_weight=self.collision_penalty, collision_radius=self.collision_radius,
         )
 
     def _expert(self, state: TensorDict) -> torch.Tensor:

@@ -6,7 +6,8 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import Unbounded
 
-from swarm_rl.envs._base import SwarmEnv, sample_disc
+from swarm_rl.envs._base import SwarmEnv, _non_negative, sample_disc
+from swarm_rl.envs.rewards import rendezvous_reward
 from swarm_rl.envs.geometry import is_connected, visible_bins
 from swarm_rl.experts.laws import rendezvous_expert
 
@@ -19,18 +20,24 @@ class RendezvousEnv(SwarmEnv):
     Initial states are uniform in a disc (same density for every ``K``), with a connected
     visibility graph and a diameter above ``eps``; others are resampled.
 
+    Reward (team, every agent gets it): ``-step_penalty`` per step until rendezvous plus
+    ``diameter_shaping`` times the decrease of the diameter over the step
+    (:func:`swarm_rl.envs.rewards.rendezvous_reward`).
+
     Keyword Args:
         eps: rendezvous tolerance on the diameter (default 0.7).
+        diameter_shaping: weight of the diameter decrease in the reward (default 0).
         **kwargs: see :class:`~swarm_rl.envs._base.SwarmEnv`.
     """
 
     task = "rendezvous"
     min_agents = 2
 
-    def __init__(self, *, num_agents: int, eps: float = 0.7, **kwargs):
+    def __init__(self, *, num_agents: int, eps: float = 0.7, diameter_shaping: float = 0.0, **kwargs):
         if not (isinstance(eps, (int, float)) and eps > 0):
             raise ValueError(f"eps must be a positive number, got {eps!r}")
         self.eps = float(eps)
+        self.diameter_shaping = _non_negative("diameter_shaping", diameter_shaping)
         super().__init__(num_agents=num_agents, **kwargs)
 
     def _extra_specs(self) -> dict:
@@ -60,6 +67,14 @@ class RendezvousEnv(SwarmEnv):
             "diameter": diameter.unsqueeze(-1),
             "goal": diameter <= self.eps,
         }
+
+    def _reward(self, state, obs, terminated, previous) -> torch.Tensor:
+        diameter = obs["diameter"]
+        return rendezvous_reward(
+            terminated=terminated, diameter=diameter,
+            previous_diameter=diameter if previous is None else previous["diameter"],
+            step_weight=self.step_penalty, shaping_weight=self.diameter_shaping,
+        )
 
     def _expert(self, state: TensorDict) -> torch.Tensor:
         return rendezvous_expert(state["positions"], self.action_centres)
