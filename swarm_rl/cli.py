@@ -57,7 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="swarm-rl", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
-    tr = sub.add_parser("train", help="imitate the centralized expert (DAgger, truncated BPTT)")
+    tr = sub.add_parser("train", help="imitate the centralized expert (DAgger, truncated BPTT), "
+                        "or fine-tune with PPO (stage=finetune init=<checkpoint>|none)")
     tr.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
                     help="config overrides, e.g. task=particle_assignment comm_size=2 seed=3 "
                          "(defaults: swarm_rl/configs/<task>.yaml)")
@@ -89,10 +90,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _train(args) -> None:
+    from swarm_rl.trainers import dagger, finetune_ppo
     from swarm_rl.trainers.config import load_config
-    from swarm_rl.trainers.dagger import train
 
-    train(load_config(args.overrides), resume=args.resume, progress=not args.no_progress)
+    cfg = load_config(args.overrides)
+    trainer = finetune_ppo if cfg.stage == "finetune" else dagger
+    trainer.train(cfg, resume=args.resume, progress=not args.no_progress)
 
 
 def _evaluate(args) -> None:

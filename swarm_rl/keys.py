@@ -35,3 +35,10 @@ RESET = "_reset"
 # Learned policy.
 LOGITS = (AGENTS, "logits")  # [*B, K, P] action scores of the distributed policy
 IS_INIT = "is_init"  # [*B, 1] set by torchrl's InitTracker on the first step of an episode
+
+# Reward-based fine-tuning (PPO).
+ACTION_LOG_PROB = (AGENTS, "action_log_prob")  # [*B, K] log-probability of the sampled action
+TEAM_REWARD = "team_reward"  # [*B, 1] the swarm's reward (every agent's, they are equal)
+STATE_VALUE = "state_value"  # [*B, 1] the centralized critic's value of the global state
+ADVANTAGE = "advantage"  # [*B, 1] GAE advantage
+VALUE_TARGET = "value_target"  # [*B, 1] GAE return, the critic's regression target

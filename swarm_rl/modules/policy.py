@@ -139,14 +139,17 @@ class MessagePassingModule(TensorDictModuleBase):
         return tensordict
 
 
-def make_actor(net: DistributedPolicyNet) -> ProbabilisticActor:
-    """Samples ``("agents", "action")`` from the logits (mode under deterministic exploration)."""
+def make_actor(net: DistributedPolicyNet, *, log_prob: bool = False, module: TensorDictModuleBase | None = None) -> ProbabilisticActor:
+    """Samples ``("agents", "action")`` from the logits (mode under deterministic exploration);
+    with ``log_prob`` also writes ``("agents", "action_log_prob")``. ``module`` replaces the
+    one-step :class:`MessagePassingModule` that computes the logits (PPO passes the unroll)."""
     return ProbabilisticActor(
-        MessagePassingModule(net),
+        MessagePassingModule(net) if module is None else module,
         in_keys={"logits": keys.LOGITS},
         out_keys=[keys.ACTION],
         distribution_class=torch.distributions.Categorical,
-        return_log_prob=False,
+        return_log_prob=log_prob,
+        log_prob_key=keys.ACTION_LOG_PROB,
     )
 
 

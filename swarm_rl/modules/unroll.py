@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 
 from swarm_rl import keys
 from swarm_rl.modules.policy import DistributedPolicyNet
@@ -43,3 +44,19 @@ def unroll(net: DistributedPolicyNet, segment: TensorDictBase) -> torch.Tensor:
         step_logits, inflow = net.step(observation[:, t], inflow, bins[:, t])
         logits.append(step_logits)
     return torch.stack(logits, dim=1)
+
+
+class UnrollModule(TensorDictModuleBase):
+    """:func:`unroll` on TensorDicts: writes the logits ``[N, l, K, P]`` of a batch of
+    segments, so a torchrl loss (``ClipPPOLoss``) recomputes log-probabilities through the
+    messages (the actor of ``make_actor(net, module=UnrollModule(net))``)."""
+
+    def __init__(self, net: DistributedPolicyNet):
+        super().__init__()
+        self.net = net
+        self.in_keys = [keys.OBSERVATION, keys.NEIGHBOUR_BINS, keys.MESSAGE, keys.IS_INIT]
+        self.out_keys = [keys.LOGITS]
+
+    def forward(self, segment: TensorDictBase) -> TensorDictBase:
+        segment.set(keys.LOGITS, unroll(self.net, segment))
+        return segment

@@ -1,7 +1,8 @@
 """Training configuration: typed sections, YAML defaults per task, validated overrides.
 
 ``load_config(["task=particle_assignment", "comm_size=2", "seed=3"])`` reads
-``swarm_rl/configs/<task>.yaml`` over the dataclass defaults, applies the overrides, rejects
+``swarm_rl/configs/<task>.yaml`` (``finetune_<task>.yaml`` with ``stage=finetune``) over
+the dataclass defaults, applies the overrides, rejects
 unknown keys and wrongly typed values (so ``lr=1e-3`` is a float, not a string), and checks
 the values' ranges, each with an error naming the field.
 """
@@ -16,6 +17,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 TASKS = ("rendezvous", "particle_assignment")
+STAGES = ("imitation", "finetune")
 
 
 @dataclass
@@ -52,6 +54,21 @@ class LossSection:
 
 
 @dataclass
+class PPOSection:  # stage=finetune only
+    epochs: int = 4  # passes over each collector batch's segments
+    minibatch_size: int = 20  # segments per PPO update
+    clip_epsilon: float = 0.2  # ClipPPOLoss's ratio clipping
+    gamma: float = 0.99  # discount
+    lmbda: float = 0.95  # GAE's trace parameter
+    entropy_coef: float = 0.0  # weight of the entropy bonus
+    critic_coef: float = 1.0  # weight of the critic's (smooth L1) loss
+    kl_coef: float = 0.0  # weight of KL(init policy || policy); no term with init=none
+    critic_hidden: list = field(default_factory=lambda: [128, 128])  # centralized critic widths
+    critic_lr: float = 1e-3  # Adam learning rate of the critic
+    critic_warmup: int = 0  # first batches in which only the critic learns (the policy is frozen)
+
+
+@dataclass
 class TrainSection:
     iterations: int = 400  # collector batches
     lr: float = 3e-3  # Adam learning rate
@@ -80,6 +97,8 @@ class LoggerSection:
 @dataclass
 class TrainConfig:
     task: str = "rendezvous"
+    stage: str = "imitation"  # "imitation" (DAgger, dagger.py) or "finetune" (PPO, finetune_ppo.py)
+    init: str = "none"  # finetune: the imitation checkpoint to start from, or "none" (random init)
     seed: int = 0
     comm_size: int = 25  # message size n; 0 = no communication
     env: EnvSection = field(default_factory=EnvSection)
@@ -87,6 +106,7 @@ class TrainConfig:
     collector: CollectorSection = field(default_factory=CollectorSection)
     buffer: BufferSection = field(default_factory=BufferSection)
     loss: LossSection = field(default_factory=LossSection)
+    ppo: PPOSection = field(default_factory=PPOSection)
     train: TrainSection = field(default_factory=TrainSection)
     eval: EvalSection = field(default_factory=EvalSection)
     logger: LoggerSection = field(default_factory=LoggerSection)
@@ -98,6 +118,8 @@ def _check(cfg: DictConfig) -> None:
             raise ValueError(f"config field {name} {rule}, got {OmegaConf.select(cfg, name)!r}")
 
     need(cfg.task in TASKS, "task", f"must be one of {TASKS}")
+    need(cfg.stage in STAGES, "stage", f"must be one of {STAGES}")
+    need(cfg.stage == "finetune" or cfg.init == "none", "init", "must be 'none' unless stage=finetune")
     need(cfg.comm_size >= 0, "comm_size", "must be >= 0")
     need(cfg.env.num_agents >= 1, "env.num_agents", "must be >= 1")
     need(cfg.env.num_envs >= 1, "env.num_envs", "must be >= 1")
@@ -112,6 +134,17 @@ def _check(cfg: DictConfig) -> None:
     need(0.0 <= cfg.collector.beta_decay <= 1.0, "collector.beta_decay", "must lie in [0, 1]")
     need(cfg.buffer.capacity >= 0, "buffer.capacity", "must be >= 0")
     need(cfg.buffer.batch_size >= 1, "buffer.batch_size", "must be >= 1")
+    need(cfg.ppo.epochs >= 1, "ppo.epochs", "must be >= 1")
+    need(cfg.ppo.minibatch_size >= 1, "ppo.minibatch_size", "must be >= 1")
+    need(cfg.ppo.clip_epsilon > 0, "ppo.clip_epsilon", "must be > 0")
+    need(0.0 < cfg.ppo.gamma <= 1.0, "ppo.gamma", "must lie in (0, 1]")
+    need(0.0 <= cfg.ppo.lmbda <= 1.0, "ppo.lmbda", "must lie in [0, 1]")
+    for name in ("entropy_coef", "critic_coef", "kl_coef"):
+        need(cfg.ppo[name] >= 0, f"ppo.{name}", "must be >= 0")
+    need(len(cfg.ppo.critic_hidden) >= 1 and all(isinstance(h, int) and h >= 1 for h in cfg.ppo.critic_hidden),
+         "ppo.critic_hidden", "must be a non-empty list of positive integers")
+    need(cfg.ppo.critic_lr > 0, "ppo.critic_lr", "must be > 0")
+    need(cfg.ppo.critic_warmup >= 0, "ppo.critic_warmup", "must be >= 0")
     need(cfg.train.iterations >= 1, "train.iterations", "must be >= 1")
     need(cfg.train.lr > 0, "train.lr", "must be > 0")
     need(cfg.train.grad_clip > 0, "train.grad_clip", "must be > 0")
@@ -136,7 +169,10 @@ def load_config(overrides: list[str] | None = None, *, base: dict | None = None)
             task = cli.get("task", "rendezvous")
             if task not in TASKS:
                 raise ValueError(f"config field task must be one of {TASKS}, got {task!r}")
-            base = OmegaConf.load(CONFIG_DIR / f"{task}.yaml")
+            stage = cli.get("stage", "imitation")
+            if stage not in STAGES:
+                raise ValueError(f"config field stage must be one of {STAGES}, got {stage!r}")
+            base = OmegaConf.load(CONFIG_DIR / f"{'finetune_' if stage == 'finetune' else ''}{task}.yaml")
         cfg = OmegaConf.merge(schema, base, cli)
         OmegaConf.resolve(cfg)
     except OmegaConfBaseException as error:

@@ -38,9 +38,10 @@ from swarm_rl.trainers.config import load_config
 SEGMENT_KEYS = (keys.OBSERVATION, keys.NEIGHBOUR_BINS, keys.MESSAGE, keys.IS_INIT, keys.EXPERT_ACTION)
 
 
-def to_segments(batch: TensorDictBase, length: int) -> TensorDictBase:
-    """[E, T] collector batch -> [E, T / l, l] segments holding what the unroll needs."""
-    data = batch.select(*SEGMENT_KEYS).detach()
+def to_segments(batch: TensorDictBase, length: int, select=SEGMENT_KEYS) -> TensorDictBase:
+    """[E, T] collector batch -> [E, T / l, l] segments holding what the unroll (and the
+    loss: the ``select`` keys) needs."""
+    data = batch.select(*select).detach()
     return data.reshape(batch.shape[0], batch.shape[1] // length, length)
 
 

@@ -1,0 +1,176 @@
+"""Reward-based fine-tuning of the distributed policy with PPO (``stage=finetune``).
+
+Starts from an imitation checkpoint (``init=<file>``: the network, its architecture and a
+frozen copy as the reference of the optional KL term) or from a random initialisation
+(``init=none``, the same architecture as imitation, for the sample-efficiency comparison).
+A torchrl ``Collector`` samples actions from the policy (with their log-probabilities),
+the swarms' team reward is ``("agents", "reward")`` (weights: ``env.params``, see
+:mod:`swarm_rl.envs.rewards`), GAE with a centralized critic gives the advantages, and
+each batch is cut into ``l``-step segments on which ``FinetuneLoss`` recomputes the
+log-probabilities through the unrolled messages, for ``ppo.epochs`` passes of shuffled
+minibatches. During the first ``ppo.critic_warmup`` batches only the critic learns.
+
+As in imitation, every batch starts from fresh resets, so a checkpoint at a batch boundary
+(policy, critic, optimizer, RNG states) resumes a killed run exactly.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig, OmegaConf, open_dict
+from torchrl.collectors import Collector
+from torchrl.envs import Compose, InitTracker, TransformedEnv
+from tqdm.auto import tqdm
+
+from swarm_rl import keys
+from swarm_rl.envs import make_env
+from swarm_rl.evaluation import evaluate, format_table, write_results
+from swarm_rl.evaluation.policies import resolve_policy
+from swarm_rl.modules.critic import CentralizedCritic, make_critic
+from swarm_rl.modules.policy import DistributedPolicyNet, make_actor, make_primer
+from swarm_rl.objectives.ppo import FinetuneLoss
+from swarm_rl.trainers import checkpoint as ckpt
+from swarm_rl.trainers.dagger import _eval_metrics, _log, make_logger, to_segments
+
+PPO_KEYS = (keys.OBSERVATION, keys.NEIGHBOUR_BINS, keys.MESSAGE, keys.IS_INIT, keys.ACTION,
+            keys.ACTION_LOG_PROB, keys.ADVANTAGE, keys.VALUE_TARGET, keys.STATE)
+NET_FIELDS = ("hidden", "aggregate", "input_norm", "self_messages")  # model.* fields of net.config()
+
+
+def build_networks(cfg: DictConfig, env) -> tuple[DistributedPolicyNet, DistributedPolicyNet | None]:
+    """The policy to train and the frozen reference (``None`` with ``init=none``). With a
+    checkpoint, its architecture replaces ``comm_size`` and ``model.*`` in ``cfg``."""
+    if cfg.init == "none":
+        net = DistributedPolicyNet(obs_dim=env.observation_dim, num_bins=env.num_bins,
+                                   comm_size=cfg.comm_size, **cfg.model)
+        return net, None
+    payload = ckpt.load(cfg.init)
+    ckpt.check_compatible(payload, task=cfg.task, num_bins=env.num_bins, obs_dim=env.observation_dim)
+    net = ckpt.build_net(payload).train()
+    with open_dict(cfg):
+        cfg.comm_size = net.comm_size
+        for name in NET_FIELDS:
+            cfg.model[name] = net.config()[name]
+    reference = ckpt.build_net(payload).requires_grad_(False)
+    return net, reference
+
+
+def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> dict:
+    """Run (or, with ``resume``, continue) one PPO run; returns ``history``, ``rows``, ``net``."""
+    # ----- derived values --------------------------------------------------------
+    cfg = copy.deepcopy(cfg)
+    torch.set_num_threads(cfg.train.threads)
+    out_dir = Path(cfg.logger.out_dir)
+    checkpoint_path = out_dir / "checkpoint.pt"
+    length, steps, ppo = cfg.loss.segment_length, cfg.collector.steps_per_batch, cfg.ppo
+    state = ckpt.load(checkpoint_path) if resume else None
+    torch.manual_seed(cfg.seed)
+
+    # ----- environment, policy, critic, collector, loss ------------------------------
+    base_env = make_env(cfg.task, num_agents=cfg.env.num_agents, batch_size=[cfg.env.num_envs],
+                        seed=cfg.seed, expert_labels=False, **cfg.env.params)
+    net, reference = build_networks(cfg, base_env)
+    critic = CentralizedCritic(num_agents=cfg.env.num_agents, with_targets=cfg.task == "particle_assignment",
+                               hidden=list(ppo.critic_hidden))
+    env = TransformedEnv(base_env, Compose(InitTracker(), make_primer(net, cfg.env.num_agents)))
+    collector = Collector(env, make_actor(net, log_prob=True), frames_per_batch=cfg.env.num_envs * steps,
+                          total_frames=-1, reset_at_each_iter=True, auto_register_policy_transforms=False)
+    loss_fn = FinetuneLoss(net=net, critic=make_critic(critic), reference=reference,
+                           clip_epsilon=ppo.clip_epsilon, entropy_coef=ppo.entropy_coef,
+                           critic_coef=ppo.critic_coef, kl_coef=ppo.kl_coef if reference is not None else 0.0,
+                           gamma=ppo.gamma, lmbda=ppo.lmbda)
+    optimizer = torch.optim.Adam([{"params": net.parameters(), "lr": cfg.train.lr},
+                                  {"params": critic.parameters(), "lr": ppo.critic_lr}])
+    start = 0
+    if state is not None:
+        differing = {k: (v, state["net"][k]) for k, v in net.config().items() if state["net"][k] != v}
+        if state["task"] != cfg.task or differing:
+            raise ValueError(f"cannot resume: the config's network differs from the checkpoint's "
+                             f"(field: (config, checkpoint)) {differing or {'task': (cfg.task, state['task'])}}")
+        net.load_state_dict(state["state_dict"])
+        critic.load_state_dict(state["critic"])
+        optimizer.load_state_dict(state["optimizer"])
+        base_env.rng.set_state(state["rng"]["env"])
+        torch.set_rng_state(state["rng"]["torch"])
+        start = state["iteration"]
+    logger = make_logger(cfg, out_dir)
+    env_params = {"d_lim": base_env.d_lim, "r_in": base_env.r_in, "num_sectors": base_env.num_sectors}
+    config = OmegaConf.to_container(cfg)
+
+    def save(iteration: int, metrics: dict) -> None:
+        payload = ckpt.policy_payload(task=cfg.task, net=net, env_params=env_params, config=config)
+        payload.update(iteration=iteration, metrics=metrics, optimizer=optimizer.state_dict(),
+                       critic=critic.state_dict(),
+                       rng={"env": base_env.rng.get_state(), "torch": torch.get_rng_state()})
+        ckpt.save_atomic(payload, checkpoint_path)
+
+    def evaluate_policies(agents, trials, policies):
+        def factory(name, env):
+            return make_actor(net) if name == "learned" else resolve_policy(name, env)
+
+        net.eval()
+        rows = evaluate(task=cfg.task, policies=policies, agents=agents, trials=trials, seed=cfg.eval.seed,
+                        env_kwargs=dict(cfg.env.params), make_policy=factory, progress=False)
+        net.train()
+        return rows
+
+    if cfg.eval.interval and cfg.eval.baselines:  # the baselines on the same evaluation states, logged once
+        _log(logger, _eval_metrics(evaluate_policies(list(cfg.eval.agents), cfg.eval.trials,
+                                                     list(cfg.eval.baselines))), start)
+
+    # ----- training loop -----------------------------------------------------------
+    history: list[dict] = []
+    batches = iter(collector)
+    bar = tqdm(range(start, cfg.train.iterations), initial=start, total=cfg.train.iterations,
+               desc=f"ppo {cfg.task} init={Path(cfg.init).name}", disable=not progress)
+    for iteration in bar:
+        t0 = time.perf_counter()
+        batch = next(batches)
+        t1 = time.perf_counter()
+        loss_fn.advantages(batch)
+        segments = to_segments(batch, length, PPO_KEYS).reshape(-1, length)  # [N, l]
+        critic_only = iteration < ppo.critic_warmup
+        sums: dict[str, float] = {}
+        updates = 0
+        for _ in range(ppo.epochs):
+            for idx in torch.randperm(segments.shape[0]).split(ppo.minibatch_size):
+                out = loss_fn(segments[idx])
+                optimizer.zero_grad(set_to_none=True)
+                (out["loss_critic"] if critic_only else out["loss"]).backward()
+                torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.train.grad_clip)
+                torch.nn.utils.clip_grad_norm_(critic.parameters(), cfg.train.grad_clip)
+                optimizer.step()
+                for name in ("loss_objective", "loss_critic", "loss_kl", "entropy", "clip_fraction", "kl_approx"):
+                    sums[name] = sums.get(name, 0.0) + out[name].item()
+                updates += 1
+        metrics = {f"train/{name}": value / updates for name, value in sums.items()}
+        metrics.update({
+            "train/critic_only": float(critic_only),
+            "collect/reward_per_step": batch[("next", keys.TEAM_REWARD)].mean().item(),
+            "collect/goals_reached": batch[("next", keys.TERMINATED)].sum().item(),
+            "time/collect_s": t1 - t0,
+            "time/update_s": time.perf_counter() - t1,
+        })
+        done = iteration + 1
+        if cfg.eval.interval and (done % cfg.eval.interval == 0 or done == cfg.train.iterations):
+            metrics.update(_eval_metrics(evaluate_policies(list(cfg.eval.agents), cfg.eval.trials, ["learned"])))
+        _log(logger, metrics, done)
+        history.append(metrics)
+        bar.set_postfix(reward=f"{metrics['collect/reward_per_step']:.2f}",
+                        **{f"t_{k.rsplit('_', 1)[-1]}": f"{v:.1f}" for k, v in metrics.items()
+                           if k.startswith("eval/mean_time")})
+        if done % cfg.logger.checkpoint_interval == 0 or done == cfg.train.iterations:
+            save(done, metrics)
+    collector.shutdown()
+
+    # ----- final evaluation ----------------------------------------------------------
+    rows = evaluate_policies(list(cfg.eval.final_agents), cfg.eval.final_trials, [*cfg.eval.baselines, "learned"])
+    write_results(rows, out_dir / "eval")
+    ckpt.export_policy(ckpt.load(checkpoint_path), out_dir / "policy.pt")
+    print(format_table(rows))
+    print(f"wrote {checkpoint_path}, {out_dir / 'policy.pt'} and {out_dir / 'eval'}")
+    return {"history": history, "rows": rows, "net": net}

@@ -1,0 +1,123 @@
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+
+from swarm_rl import keys
+from swarm_rl.cli import main as cli
+from swarm_rl.envs import RendezvousEnv
+from swarm_rl.evaluation.policies import load_learned_policy
+from swarm_rl.trainers import checkpoint as ckpt
+from swarm_rl.trainers import dagger, finetune_ppo
+from swarm_rl.trainers.config import load_config
+
+SIZES = ["env.num_agents=3", "env.num_envs=4", "collector.steps_per_batch=12", "loss.segment_length=3",
+         "model.hidden=[16,16]", "comm_size=4", "eval.interval=0", "eval.final_agents=[3]",
+         "eval.final_trials=2", "logger.backend=none"]
+TINY = [*SIZES, "stage=finetune", "ppo.critic_hidden=[16]", "ppo.minibatch_size=5", "ppo.epochs=2",
+        "ppo.critic_warmup=0", "train.lr=1e-2", "eval.baselines=[]"]
+
+
+@pytest.fixture(scope="module")
+def imitation_policy(tmp_path_factory):
+    out = tmp_path_factory.mktemp("imitation")
+    dagger.train(load_config([*SIZES, "train.iterations=2", "eval.baselines=[centralized]",
+                              f"logger.out_dir={out}"]), progress=False)
+    return out / "policy.pt"
+
+
+def _config(out, *extra):
+    return load_config([*TINY, f"logger.out_dir={out}", *extra])
+
+
+def _parameters(net):
+    return [p.detach().clone() for p in net.parameters()]
+
+
+def test_one_ppo_iteration_changes_every_layer(tmp_path):
+    cfg = _config(tmp_path, "init=none", "train.iterations=1")
+    torch.manual_seed(cfg.seed)
+    start, _ = finetune_ppo.build_networks(cfg, RendezvousEnv(num_agents=3, seed=0))
+    result = finetune_ppo.train(cfg, progress=False)
+    after = _parameters(result["net"])
+    assert all(not torch.equal(a, b) for a, b in zip(_parameters(start), after, strict=True))
+    assert len(result["history"]) == 1 and result["history"][0]["train/critic_only"] == 0.0
+
+
+def test_finetuning_starts_from_exactly_the_checkpoints_outputs(tmp_path, imitation_policy):
+    cfg = _config(tmp_path, f"init={imitation_policy}", "model.hidden=[8]", "comm_size=2")
+    env = RendezvousEnv(num_agents=6, batch_size=[2], seed=1)
+    net, reference = finetune_ppo.build_networks(cfg, env)
+    assert cfg.comm_size == 4 and list(cfg.model.hidden) == [16, 16]  # the checkpoint's architecture
+    td = env.reset()
+    loaded = load_learned_policy(imitation_policy, env)(td.clone())[keys.LOGITS]
+    for candidate in (net, reference):
+        logits = candidate.step(td[keys.OBSERVATION], torch.zeros(2, 6, *candidate.inflow_shape),
+                                td[keys.NEIGHBOUR_BINS])[0]
+        assert torch.equal(logits, loaded)
+
+
+def test_critic_warmup_keeps_the_policy_and_the_unroll_reproduces_the_collected_log_probs(tmp_path, imitation_policy):
+    result = finetune_ppo.train(_config(tmp_path, f"init={imitation_policy}", "train.iterations=2",
+                                        "ppo.critic_warmup=2", "ppo.kl_coef=0.5"), progress=False)
+    original = ckpt.build_net(ckpt.load(imitation_policy))
+    for a, b in zip(original.state_dict().values(), result["net"].state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+    for metrics in result["history"]:  # same parameters: recomputed = recorded log-probabilities
+        assert abs(metrics["train/kl_approx"]) < 1e-6 and metrics["train/loss_kl"] < 1e-9
+        assert metrics["train/clip_fraction"] == 0.0
+
+
+def test_finetune_resume_after_kill_matches_an_uninterrupted_run(tmp_path, imitation_policy):
+    iterations = 10
+    extra = [f"init={imitation_policy}", f"train.iterations={iterations}", "ppo.kl_coef=0.1", "ppo.critic_warmup=2"]
+    straight = finetune_ppo.train(_config(tmp_path / "straight", *extra), progress=False)["net"]
+
+    killed = tmp_path / "killed"
+    args = [*TINY, f"logger.out_dir={killed}", *extra, "logger.checkpoint_interval=1"]
+    proc = subprocess.Popen([sys.executable, "-m", "swarm_rl.cli", "train", "--no-progress", *args],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    try:
+        while time.time() < deadline:
+            if (killed / "checkpoint.pt").exists() and ckpt.load(killed / "checkpoint.pt")["iteration"] >= 3:
+                break
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    stopped_at = ckpt.load(killed / "checkpoint.pt")["iteration"]
+    assert 3 <= stopped_at < iterations, "the run was not interrupted mid-way"
+
+    resumed = finetune_ppo.train(load_config(args), resume=True, progress=False)
+    assert len(resumed["history"]) == iterations - stopped_at
+    for a, b in zip(straight.state_dict().values(), resumed["net"].state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+
+
+def test_finetuned_policy_loads_in_evaluate(tmp_path, imitation_policy, capsys):
+    assert cli(["train", "--no-progress", *TINY, f"init={imitation_policy}", "train.iterations=1",
+                f"logger.out_dir={tmp_path / 'run'}"]) == 0
+    assert ckpt.load(tmp_path / "run" / "policy.pt")["config"]["stage"] == "finetune"
+    code = cli(["evaluate", "--agents", "3", "--trials", "2", "--no-progress", "--out", str(tmp_path / "ev"),
+                "--policies", str(tmp_path / "run" / "policy.pt")])
+    assert code == 0
+    assert "policy.pt | 3 | 2 |" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(("override", "field"), [
+    ("ppo.kl_coef=-0.1", "ppo.kl_coef"), ("stage=rl", "stage"), ("ppo.gamma=1.5", "ppo.gamma"),
+    ("ppo.bogus=1", "ppo.bogus"),
+])
+def test_bad_finetune_config_is_a_clear_error(override, field, capsys):
+    assert cli(["train", "stage=finetune", "init=none", override]) == 2
+    assert field in capsys.readouterr().err
+
+
+def test_init_is_refused_outside_finetuning(capsys):
+    assert cli(["train", "init=checkpoints/rendezvous_n25.pt"]) == 2
+    assert "init" in capsys.readouterr().err
