@@ -7,13 +7,20 @@ import time
 import pytest
 import torch
 
+from torchrl.collectors import Collector
+from torchrl.envs import Compose, InitTracker, TransformedEnv
+
 from swarm_rl import keys
 from swarm_rl.cli import main as cli
 from swarm_rl.envs import RendezvousEnv
 from swarm_rl.evaluation.policies import load_learned_policy
+from swarm_rl.modules.critic import CentralizedCritic, make_critic
+from swarm_rl.modules.policy import DistributedPolicyNet, make_actor, make_primer
+from swarm_rl.objectives.ppo import FinetuneLoss, reference_kl
 from swarm_rl.trainers import checkpoint as ckpt
 from swarm_rl.trainers import dagger, finetune_ppo
 from swarm_rl.trainers.config import load_config
+from swarm_rl.trainers.dagger import to_segments
 
 SIZES = ["env.num_agents=3", "env.num_envs=4", "collector.steps_per_batch=12", "loss.segment_length=3",
          "model.hidden=[16,16]", "comm_size=4", "eval.interval=0", "eval.final_agents=[3]",
@@ -121,3 +128,31 @@ def test_bad_finetune_config_is_a_clear_error(override, field, capsys):
 def test_init_is_refused_outside_finetuning(capsys):
     assert cli(["train", "init=checkpoints/rendezvous_n25.pt"]) == 2
     assert "init" in capsys.readouterr().err
+
+
+def test_reference_kl_is_zero_for_the_same_policy_and_matches_the_formula():
+    logits = torch.tensor([[0.0, 0.0], [1.0, -1.0]])
+    assert reference_kl(logits, logits).item() == pytest.approx(0.0, abs=1e-7)
+    p = torch.softmax(torch.tensor([1.0, -1.0]), -1)  # current policy of row 2; the reference is uniform
+    expected = (0.5 * (0.5 / p).log()).sum().item() / 2  # KL(ref || p), averaged with row 1's 0
+    assert reference_kl(logits, torch.zeros(2, 2)).item() == pytest.approx(expected)
+
+
+def test_ppo_gradient_reaches_the_message_outflow_through_the_unroll():
+    b, k, length = 3, 5, 4
+    torch.manual_seed(0)
+    base = RendezvousEnv(num_agents=k, batch_size=[b], seed=2, expert_labels=False, diameter_shaping=1.0)
+    net = DistributedPolicyNet(obs_dim=base.observation_dim, num_bins=base.num_bins, comm_size=3, hidden=[16])
+    env = TransformedEnv(base, Compose(InitTracker(), make_primer(net, k)))
+    collector = Collector(env, make_actor(net, log_prob=True), frames_per_batch=b * length, total_frames=-1,
+                          reset_at_each_iter=True, auto_register_policy_transforms=False)
+    batch = next(iter(collector))
+    collector.shutdown()
+    critic = make_critic(CentralizedCritic(num_agents=k, with_targets=False, hidden=[8]))
+    loss_fn = FinetuneLoss(net=net, critic=critic, reference=None, clip_epsilon=0.2, entropy_coef=0.0,
+                           critic_coef=1.0, kl_coef=0.0, gamma=0.99, lmbda=0.95)
+    loss_fn.advantages(batch)
+    segments = to_segments(batch, length, finetune_ppo.PPO_KEYS).reshape(-1, length)  # [B, l]
+    loss_fn(segments)["loss_objective"].backward()
+    last = net.mlp[-1].weight.grad  # rows P onward produce the outflow: they reach the loss only via messages
+    assert last[: base.num_bins].abs().sum() > 0 and last[base.num_bins :].abs().sum() > 0
