@@ -1,5 +1,7 @@
-"""The learned distributed policy: routing, network, TensorDict wrappers, MSMANN unroll."""
+"""The learned distributed policy: routing, network, TensorDict wrappers, MSMANN unroll;
+and the centralized critic of PPO fine-tuning."""
 
+from swarm_rl.modules.critic import CentralizedCritic, make_critic
 from swarm_rl.modules.policy import (
     DistributedPolicyNet,
     MessagePassingModule,
@@ -7,6 +9,7 @@ from swarm_rl.modules.policy import (
     make_primer,
 )
 from swarm_rl.modules.routing import route
-from swarm_rl.modules.unroll import unroll
+from swarm_rl.modules.unroll import UnrollModule, unroll
 
-__all__ = ["route", "DistributedPolicyNet", "MessagePassingModule", "make_actor", "make_primer", "unroll"]
+__all__ = ["route", "DistributedPolicyNet", "MessagePassingModule", "make_actor", "make_primer", "unroll",
+           "UnrollModule", "CentralizedCritic", "make_critic"]
