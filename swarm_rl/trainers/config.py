@@ -2,9 +2,9 @@
 
 ``load_config(["task=particle_assignment", "comm_size=2", "seed=3"])`` reads
 ``swarm_rl/configs/<task>.yaml`` (``finetune_<task>.yaml`` with ``stage=finetune``) over
-the dataclass defaults, applies the overrides, rejects
-unknown keys and wrongly typed values (so ``lr=1e-3`` is a float, not a string), and checks
-the values' ranges, each with an error naming the field.
+the dataclass defaults, applies the overrides, rejects unknown keys and wrongly typed
+values (so ``lr=1e-3`` is a float, not a string), and checks the values' ranges, each with
+an error naming the field.
 """
 
 from __future__ import annotations
