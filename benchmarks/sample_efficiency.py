@@ -11,7 +11,8 @@ Writes ``results.csv`` (one row per method, seed and evaluation point), ``summar
 (environment steps to reach ``--target-cr`` % convergence with mean t_RV within
 ``--target-ratio`` x the expert's) and ``sample_efficiency.png``.
 
-    python benchmarks/sample_efficiency.py --iterations 400 --interval 50 --seeds 0 1 2
+    python benchmarks/sample_efficiency.py --iterations 300 --interval 50 --seeds 0 1 2
+    python benchmarks/sample_efficiency.py --replot results.csv dense/results.csv  # merge, redraw
 """
 
 from __future__ import annotations
@@ -69,7 +70,8 @@ def _plot(rows: list[dict], expert_time: float, path: Path) -> None:
     fig, (ax_cr, ax_t) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
     for method, colour in (("imitation", "tab:blue"), ("ppo", "tab:red")):
         for seed in sorted({r["seed"] for r in rows if r["method"] == method}):
-            cell = [r for r in rows if r["method"] == method and r["seed"] == seed]
+            cell = sorted((r for r in rows if r["method"] == method and r["seed"] == seed),
+                          key=lambda r: r["env_steps"])
             label = f"{method}" if seed == min(r["seed"] for r in rows if r["method"] == method) else None
             steps = [r["env_steps"] for r in cell]
             ax_cr.plot(steps, [r["convergence_rate"] for r in cell], marker="o", color=colour, alpha=0.7, label=label)
@@ -81,6 +83,7 @@ def _plot(rows: list[dict], expert_time: float, path: Path) -> None:
     ax_t.set(xlabel="environment steps (swarm steps)", ylabel="mean t_RV [steps] (successful trials)",
              title="rendezvous K = 10, t_RV")
     for ax in (ax_cr, ax_t):
+        ax.set_xscale("log")
         ax.grid(alpha=0.3)
         ax.legend()
     fig.savefig(path, dpi=120)
@@ -95,7 +98,8 @@ def _summary(rows: list[dict], expert_time: float, args) -> str:
              "|---|---:|---:|---:|---:|---:|"]
     for method in ("imitation", "ppo"):
         for seed in args.seeds:
-            cell = [r for r in rows if r["method"] == method and r["seed"] == seed]
+            cell = sorted((r for r in rows if r["method"] == method and r["seed"] == seed),
+                          key=lambda r: r["env_steps"])
             if not cell:
                 continue
             hit = _reached(cell, expert_time, args)
@@ -120,6 +124,8 @@ def main() -> None:
     parser.add_argument("--ppo", nargs="*", default=[], help="further PPO config overrides")
     parser.add_argument("--runs", type=Path, default=Path("runs/sample_efficiency"))
     parser.add_argument("--out", type=Path, default=Path("docs/results/sample_efficiency"))
+    parser.add_argument("--replot", type=Path, nargs="+", metavar="CSV",
+                        help="train nothing: merge these results.csv files into --out's summary and figure")
     args = parser.parse_args()
     torch.set_num_threads(1)
 
@@ -128,6 +134,19 @@ def main() -> None:
     expert = evaluate(task="rendezvous", policies=["centralized"], agents=[10], trials=args.trials,
                       seed=args.eval_seed, progress=False)[0]["mean_time"]
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.replot:
+        merged = {}  # a point measured in two files (same run, same batch) is kept once
+        for path in args.replot:
+            for r in csv.DictReader(open(path)):
+                r = {k: (v if k == "method" else float(v)) for k, v in r.items()}
+                r["seed"] = int(r["seed"])
+                merged.setdefault((r["method"], r["seed"], r["env_steps"]), r)
+        rows = list(merged.values())
+        args.seeds = sorted({r["seed"] for r in rows})
+        (args.out / "summary.md").write_text(_summary(rows, expert, args))
+        _plot(rows, expert, args.out / "sample_efficiency.png")
+        print(_summary(rows, expert, args))
+        return
     rows: list[dict] = []
     for seed in args.seeds:
         for method in args.methods:
