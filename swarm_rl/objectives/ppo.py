@@ -6,7 +6,9 @@ torchrl's ``ClipPPOLoss`` gets, as its actor, the categorical actor whose logits
 so the clipped surrogate reaches every earlier step's outflow. The ratio is per agent
 (``[N, l, K, 1]``) and the swarm's GAE advantage (``[N, l, 1]``, from the centralized
 critic) is broadcast over the agents. ``kl_coef > 0`` adds ``KL(pi_ref || pi)`` towards the
-frozen reference (imitation) network, unrolled on the same segment.
+frozen reference (imitation) network, unrolled on the same segment (from the inflow the
+acting policy recorded at the segment's start: the reference's own messages before the
+segment are not simulated).
 """
 
 from __future__ import annotations
