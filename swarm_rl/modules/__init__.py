@@ -1,6 +1,8 @@
-"""The learned distributed policy: routing, network, TensorDict wrappers, MSMANN unroll."""
+"""The learned distributed policy: routing, network, TensorDict wrappers, MSMANN unroll;
+and the centralized critic of PPO fine-tuning."""
 
 from swarm_rl.modules.channel import MessageChannel
+from swarm_rl.modules.critic import CentralizedCritic, make_critic
 from swarm_rl.modules.policy import (
     DistributedPolicyNet,
     MessagePassingModule,
@@ -8,6 +10,7 @@ from swarm_rl.modules.policy import (
     make_primer,
 )
 from swarm_rl.modules.routing import route
-from swarm_rl.modules.unroll import unroll
+from swarm_rl.modules.unroll import UnrollModule, unroll
 
-__all__ = ["route", "MessageChannel", "DistributedPolicyNet", "MessagePassingModule", "make_actor", "make_primer", "unroll"]
+__all__ = ["route", "MessageChannel", "DistributedPolicyNet", "MessagePassingModule", "make_actor", "make_primer",
+           "unroll", "UnrollModule", "CentralizedCritic", "make_critic"]

@@ -170,17 +170,27 @@ class MessagePassingModule(TensorDictModuleBase):
 
 
 def make_actor(
-    net: DistributedPolicyNet, *, channel: MessageChannel | None = None, observation_key=keys.OBSERVATION
+    net: DistributedPolicyNet,
+    *,
+    channel: MessageChannel | None = None,
+    observation_key=keys.OBSERVATION,
+    log_prob: bool = False,
+    module: TensorDictModuleBase | None = None,
 ) -> ProbabilisticActor:
     """Samples ``("agents", "action")`` from the logits (mode under deterministic exploration);
-    ``channel`` carries the messages (default: a perfect one); ``observation_key`` is where
-    the bin counts are (another env's pipeline may keep its own observation)."""
+    with ``log_prob`` also writes ``("agents", "action_log_prob")``. ``channel`` carries the
+    messages (default: a perfect one); ``observation_key`` is where the bin counts are
+    (another env's pipeline may keep its own observation). ``module`` replaces the one-step
+    :class:`MessagePassingModule` that computes the logits (PPO passes the unroll)."""
+    if module is None:
+        module = MessagePassingModule(net, channel=channel, observation_key=observation_key)
     return ProbabilisticActor(
-        MessagePassingModule(net, channel=channel, observation_key=observation_key),
+        module,
         in_keys={"logits": keys.LOGITS},
         out_keys=[keys.ACTION],
         distribution_class=torch.distributions.Categorical,
-        return_log_prob=False,
+        return_log_prob=log_prob,
+        log_prob_key=keys.ACTION_LOG_PROB,
     )
 
 
