@@ -1,4 +1,4 @@
-"""Command line: ``swarm-rl train``, ``swarm-rl evaluate`` and ``swarm-rl render``."""
+"""Command line: ``swarm-rl train``, ``swarm-rl evaluate``, ``swarm-rl render`` and ``swarm-rl reproduce``."""
 
 from __future__ import annotations
 
@@ -85,6 +85,18 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--frames", type=_int_list, help="steps drawn in the PNG (default: 4 spread over the episode)")
     rd.add_argument("--max-steps", type=int, default=None, help="steps to simulate (default: until done)")
     rd.add_argument("--fps", type=int, default=8)
+
+    rp = sub.add_parser("reproduce", help="the paper's section 6 figures, tables and DIR/report.md")
+    rp.add_argument("--out", type=Path, required=True, help="output folder DIR")
+    rp.add_argument("--quick", action="store_true", help="tiny sizes (smoke test; numbers meaningless)")
+    rp.add_argument("--sections", type=lambda t: [s for s in t.split(",") if s],
+                    help="comma-separated sections to (re)run (default: all); the report is "
+                         "rebuilt from every section found in DIR")
+    rp.add_argument("--sweep-dir", type=Path, default=None,
+                    help="folder of the communication sweep's policy files (default checkpoints/sweep)")
+    rp.add_argument("--seed", type=int, default=1000, help="seed of the evaluation initial states")
+    rp.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    rp.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     return parser
 
 
@@ -128,14 +140,25 @@ def _render(args) -> None:
     print(f"{args.task} / {args.policy} / K = {args.agents}: {outcome}; wrote {gif}, {png}")
 
 
+def _reproduce(args) -> None:
+    from swarm_rl.reproduce import Settings, reproduce
+
+    settings = Settings(quick=args.quick, progress=not args.no_progress, seed=args.seed,
+                        command="swarm-rl " + " ".join(sys.argv[1:] if args.argv is None else args.argv))
+    if args.sweep_dir is not None:
+        settings.sweep_dir = args.sweep_dir
+    print(f"wrote {reproduce(args.out, sections=args.sections, settings=settings)}")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    args.argv = argv
     if getattr(args, "threads", 1) < 1:
         print("swarm-rl: error: --threads must be >= 1", file=sys.stderr)
         return 2
     torch.set_num_threads(getattr(args, "threads", 1))
     try:
-        {"train": _train, "evaluate": _evaluate, "render": _render}[args.command](args)
+        {"train": _train, "evaluate": _evaluate, "render": _render, "reproduce": _reproduce}[args.command](args)
     except ValueError as error:
         print(f"swarm-rl: error: {error}", file=sys.stderr)
         return 2

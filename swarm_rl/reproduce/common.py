@@ -1,0 +1,119 @@
+"""What every reproduce section shares: settings, labelled evaluation, section files."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from swarm_rl.evaluation import evaluate
+from swarm_rl.evaluation.policies import resolve_policy
+from swarm_rl.reproduce.stats import with_intervals
+
+ROOT = Path(__file__).resolve().parents[2]
+CHECKPOINTS = ROOT / "checkpoints"
+
+
+@dataclass
+class Settings:
+    """Options shared by the sections (set once by ``swarm-rl reproduce``).
+
+    Attributes:
+        quick: tiny sizes (smoke test); numbers are then not meaningful.
+        progress: show progress bars.
+        seed: seed of every evaluation's initial states (never used in training).
+        sweep_dir: where the communication-size sweep's policies are looked for (and
+            missing ones written; in quick mode they go under the section's folder).
+        checkpoints: label -> shipped policy file.
+        command: the command line that produced the run (recorded in the section files).
+    """
+
+    quick: bool = False
+    progress: bool = True
+    seed: int = 1000
+    sweep_dir: Path = CHECKPOINTS / "sweep"
+    checkpoints: dict = field(default_factory=lambda: {
+        "learned_n25": CHECKPOINTS / "rendezvous_n25.pt",
+        "learned_n0": CHECKPOINTS / "rendezvous_n0.pt",
+        "learned_pa_n25": CHECKPOINTS / "particle_assignment_n25.pt",
+    })
+    command: str = ""
+
+
+def labelled_factory(policies: dict[str, str | Path]):
+    """``evaluate``'s ``make_policy`` for rows named by label (``learned_n25``) rather
+    than by a checkpoint's path."""
+    def factory(label, env):
+        return resolve_policy(str(policies[label]), env)
+
+    return factory
+
+
+def evaluate_labelled(*, task: str, policies: dict[str, str | Path], trials_per_k: dict[int, int],
+                      seed: int, progress: bool, deterministic: bool = True) -> list[dict]:
+    """``evaluate`` at each K with its own trial count (every policy on the same initial
+    states of that K), each row with its 95% intervals (:func:`with_intervals`)."""
+    rows = []
+    for k, trials in trials_per_k.items():
+        rows += evaluate(task=task, policies=list(policies), agents=[k], trials=trials, seed=seed,
+                         make_policy=labelled_factory(policies), deterministic=deterministic,
+                         progress=progress)
+    return [with_intervals(r) for r in rows]
+
+
+def checkpoint_info(path: str | Path) -> dict:
+    """Path, training iterations and stored config of a policy file (for the report)."""
+    from swarm_rl.trainers.checkpoint import load
+
+    payload = load(path)
+    return {"path": _relative(path), "task": payload["task"], "net": payload["net"],
+            "iteration": payload.get("iteration"), "config": payload.get("config"),
+            "versions": payload.get("versions")}
+
+
+def _relative(path: str | Path) -> str:
+    path = Path(path).resolve()
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+
+
+def write_section(out_dir: Path, name: str, data: dict) -> Path:
+    """``DIR/<name>/<name>.json``: the section's tables, figures and settings."""
+    folder = Path(out_dir) / name
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"{name}.json"
+    path.write_text(json.dumps({"section": name, **data}, indent=1, default=str, allow_nan=True) + "\n")
+    return path
+
+
+def read_section(out_dir: Path, name: str) -> dict | None:
+    path = Path(out_dir) / name / f"{name}.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def cell(rows: list[dict], policy: str, k: int) -> dict:
+    """The row of one (policy, K)."""
+    for r in rows:
+        if r["policy"] == policy and r["num_agents"] == k:
+            return r
+    raise KeyError(f"no row for policy {policy!r} at K = {k}")
+
+
+def fmt_cell(r: dict) -> str:
+    """``100% [93, 100] / 9.4 [9.0, 9.8]``: CR with its Wilson interval, time with its t-interval."""
+    cr = f"{r['convergence_rate']:.0f}% [{r['cr_lo']:.0f}, {r['cr_hi']:.0f}]"
+    if math.isnan(r["mean_time"]):
+        return f"{cr} / -"
+    if math.isnan(r["time_lo"]):
+        return f"{cr} / {r['mean_time']:.1f}"
+    return f"{cr} / {r['mean_time']:.1f} [{r['time_lo']:.1f}, {r['time_hi']:.1f}]"
+
+
+def markdown_table(rows: list[dict], policies: list[str]) -> str:
+    """K down, policies across, cells from :func:`fmt_cell`."""
+    ks = sorted({r["num_agents"] for r in rows})
+    lines = ["| K | trials | " + " | ".join(policies) + " |", "|---:|---:|" + "---|" * len(policies)]
+    for k in ks:
+        trials = cell(rows, policies[0], k)["trials"]
+        lines.append(f"| {k} | {trials} | " + " | ".join(fmt_cell(cell(rows, p, k)) for p in policies) + " |")
+    return "\n".join(lines)

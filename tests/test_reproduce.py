@@ -1,0 +1,148 @@
+"""``swarm-rl reproduce``: the quick run writes every figure, finite tables and the report;
+a section re-runs alone (training a missing sweep policy); the statistics are right."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+
+import pytest
+import torch
+
+from swarm_rl.cli import main
+from swarm_rl.reproduce import SECTIONS, assignment, comm_sweep, performance
+from swarm_rl.reproduce.comm_analysis import intent_alignment, opposite_observation
+from swarm_rl.reproduce.snapshots import diameter_gap
+from swarm_rl.reproduce.stats import t_interval, wilson_interval
+
+FIGURES = [
+    "performance/performance.png", "snapshots/snapshots.png", "snapshots/diameters.png",
+    "comm_sweep/comm_sweep.png", "comm_analysis/action_probabilities.png", "comm_analysis/intent.png",
+    "assignment/trajectories.png", "assignment/performance.png",
+    "animations/rendezvous.gif", "animations/particle_assignment.gif",
+]
+VERDICTS = ("holds", "partly", "does not hold")
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce")
+    assert main(["reproduce", "--quick", "--out", str(out), "--no-progress"]) == 0
+    return out
+
+
+def _section(out, name):
+    return json.loads((out / name / f"{name}.json").read_text())
+
+
+def test_quick_run_writes_every_figure_and_the_report(quick_run):
+    for figure in FIGURES:
+        assert (quick_run / figure).stat().st_size > 1000, figure
+    report = (quick_run / "report.md").read_text()
+    for figure in FIGURES:
+        assert f"({figure})" in report
+    for module in SECTIONS.values():
+        assert f"## {module.TITLE}" in report
+    for heading in ("## Claims", "## Seeds", "## Policy files and their training configs", "## Runs, wall times and machine"):
+        assert heading in report
+
+
+def _check_rows(rows, policies, ks):
+    for policy in policies:
+        for k in ks:
+            (r,) = [r for r in rows if r["policy"] == policy and r["num_agents"] == k]
+            assert 0 <= r["cr_lo"] <= r["convergence_rate"] <= r["cr_hi"] <= 100
+            if r["successes"]:
+                assert math.isfinite(r["mean_time"]) and r["mean_time"] >= 1
+            else:
+                assert math.isnan(r["mean_time"])
+
+
+def test_quick_tables_hold_finite_numbers_for_every_policy_and_k(quick_run):
+    _check_rows(_section(quick_run, "performance")["rows"], performance.POLICIES, performance.QUICK_TRIALS)
+    _check_rows(_section(quick_run, "assignment")["rows"], assignment.POLICIES, assignment.QUICK_TRIALS)
+    sweep = _section(quick_run, "comm_sweep")
+    assert {(r["n"], r["num_agents"]) for r in sweep["table"]} == {
+        (n, k) for n in comm_sweep.SIZES for k in comm_sweep.QUICK["trials"]}
+    assert all(0 <= r["cr_mean"] <= 100 for r in sweep["table"])
+    for r in _section(quick_run, "comm_analysis")["results"]:
+        assert 0 <= r["R"] <= 1 and 0 < r["p_value"] <= 1
+    gaps = _section(quick_run, "snapshots")["diameter_gap"]
+    assert gaps["centralized"] == 0 and all(math.isfinite(g) for g in gaps.values())
+
+
+def test_claims_table_has_a_computed_verdict_per_claim(quick_run):
+    claims = [c for name, module in SECTIONS.items() for c in module.claims(_section(quick_run, name))]
+    assert len(claims) >= 10
+    assert all(c["verdict"] in VERDICTS and (quick_run / c["figure"]).is_file() for c in claims)
+    report = (quick_run / "report.md").read_text()
+    assert all(f"**{c['verdict']}**" in report for c in claims)
+
+
+def test_one_section_reruns_alone_and_trains_a_missing_sweep_policy(quick_run, tmp_path):
+    out = tmp_path / "run"
+    shutil.copytree(quick_run, out)
+    empty = tmp_path / "no_sweep"
+    code = main(["reproduce", "--quick", "--out", str(out), "--sections", "comm_analysis",
+                 "--sweep-dir", str(empty), "--no-progress"])
+    assert code == 0
+    assert (out / "comm_sweep" / "checkpoints" / "rendezvous_n2_seed0.pt").is_file()
+    assert not empty.exists()  # quick mode never writes into the sweep folder
+    (info,) = _section(out, "comm_analysis")["checkpoints"]
+    assert info["config"]["train"]["iterations"] == comm_sweep.QUICK["iterations"]
+    assert "## Rendezvous performance against K" in (out / "report.md").read_text()  # other sections kept
+
+
+def test_unknown_section_is_an_error_naming_it(tmp_path, capsys):
+    assert main(["reproduce", "--quick", "--out", str(tmp_path), "--sections", "robustnes"]) == 2
+    assert "robustnes" in capsys.readouterr().err
+
+
+def test_wilson_interval_matches_known_values():
+    assert wilson_interval(0, 10) == pytest.approx((0.0, 27.75), abs=0.01)
+    assert wilson_interval(5, 10) == pytest.approx((23.66, 76.34), abs=0.01)
+    assert wilson_interval(7, 7)[1] == pytest.approx(100.0)
+
+
+def test_t_interval_uses_the_student_quantile():
+    lo, hi = t_interval(10.0, 2.0, 5)
+    assert (hi - lo) / 2 == pytest.approx(2.776445 * 2.0 / math.sqrt(5), rel=1e-5)
+    assert all(math.isnan(v) for v in t_interval(10.0, 0.0, 1))
+
+
+def _rotated_dq(channels, sectors, turn, sign):
+    """dq that raises the ring action nearest to the inflow direction rotated by ``turn``."""
+    c1, c2 = torch.meshgrid(channels, channels, indexing="ij")
+    direction = sign * torch.atan2(c2, c1) + turn
+    angles = torch.arange(sectors) * (2 * math.pi / sectors)
+    ring = torch.cos(direction.unsqueeze(-1) - angles)  # [G, G, S]
+    return torch.cat([torch.zeros(*ring.shape[:2], 1), ring], dim=-1)
+
+
+@pytest.mark.parametrize("sign", [1, -1])
+def test_intent_alignment_finds_a_rotation_or_reflection(sign):
+    channels = torch.linspace(-2, 2, 13)
+    dq = _rotated_dq(channels, 8, turn=1.0, sign=sign)
+    stats = intent_alignment(dq, channels, min_radius=0.5, generator=torch.Generator().manual_seed(0), permutations=99)
+    assert stats["R"] > 0.95 and stats["sign"] == sign and stats["distinct_actions"] == 8
+    assert stats["p_value"] <= 0.03
+
+
+def test_intent_alignment_of_unrelated_probabilities_is_low():
+    channels = torch.linspace(-2, 2, 13)
+    dq = torch.rand(13, 13, 9, generator=torch.Generator().manual_seed(1))
+    stats = intent_alignment(dq, channels, min_radius=0.5, generator=torch.Generator().manual_seed(0), permutations=99)
+    assert stats["R"] < 0.3
+
+
+def test_opposite_observation_puts_one_neighbour_in_each_opposite_sector():
+    obs = opposite_observation(9, 3)
+    assert obs.tolist() == [0, 0, 0, 1, 0, 0, 0, 1, 0]
+
+
+def test_diameter_gap_is_zero_for_equal_curves_and_pads_the_shorter():
+    d = torch.tensor([[3.0, 2.0, 1.0], [2.0, 1.0, 0.5]]).T  # [T=3, B=2]
+    assert diameter_gap(d, d, horizon=2) == 0
+    short = d[:2]
+    assert diameter_gap(short, d, horizon=2) == pytest.approx((1.0 + 0.5) / 6)  # row 2 padded with row 1
