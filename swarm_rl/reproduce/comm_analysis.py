@@ -13,6 +13,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import torch
 
+from swarm_rl.reproduce.comm_sweep import FULL as SWEEP_FULL
 from swarm_rl.reproduce.comm_sweep import QUICK as SWEEP_QUICK
 from swarm_rl.reproduce.comm_sweep import member
 from swarm_rl.reproduce.common import Settings, checkpoint_info
@@ -79,8 +80,6 @@ def intent_alignment(dq: torch.Tensor, channels: torch.Tensor, *, min_radius: fl
 
 
 def run(out_dir: Path, settings: Settings) -> dict:
-    from swarm_rl.reproduce.comm_sweep import FULL as SWEEP_FULL
-
     t0 = time.perf_counter()
     sweep = SWEEP_QUICK if settings.quick else SWEEP_FULL
     channels = torch.linspace(-LIMIT, LIMIT, 11 if settings.quick else POINTS)
@@ -132,7 +131,7 @@ def _plot_best(dq: torch.Tensor, channels: torch.Tensor, path: Path, stats: dict
     fig, ax = plt.subplots(figsize=(5.4, 4.6), constrained_layout=True)
     extent = [channels[0].item(), channels[-1].item(), channels[0].item(), channels[-1].item()]
     best = dq[..., 1:].argmax(-1)
-    image = ax.imshow(best.T.numpy() * 45, origin="lower", extent=extent, cmap="hsv", vmin=0, vmax=360)
+    image = ax.imshow(best.T.numpy() * (360 / (dq.shape[-1] - 1)), origin="lower", extent=extent, cmap="hsv", vmin=0, vmax=360)
     fig.colorbar(image, ax=ax, label="direction of the most-increased action [deg]")
     ax.set(xlabel="channel 1 (c_1)", ylabel="channel 2 (c_2)",
            title=f"R = {stats['R']:.2f} (null 95%: {stats['null_95']:.2f}), {stats['distinct_actions']} actions")
@@ -162,6 +161,7 @@ def claims(data: dict) -> list[dict]:
     significant = all(r["p_value"] < 0.01 for r in main)
     verdict = ("holds" if median >= 0.7 and distinct >= 6 and significant else
                "partly" if median >= 0.4 or significant else "does not hold")
+    opposite = [r for r in main if r["sign"] == 1 and abs(abs(r["offset_deg"]) - 180) <= 22.5]
     return [{
         "claim": "The two inflow channels act as a 2-D \"intent vector\": they raise the probability of the "
                  "action closest to the vector's direction.",
@@ -169,5 +169,14 @@ def claims(data: dict) -> list[dict]:
         "evidence": "alignment R per training seed (bins 0/180 deg): " + ", ".join(f"{r['R']:.2f}" for r in main)
                     + f" (median {median:.2f}; permutation p < 0.01 for all: {significant}; median distinct "
                     f"most-increased actions {distinct} of 8); holds: median R >= 0.7, >= 6 actions, all p < 0.01",
+        "figure": data["figures"][1],
+    }, {
+        "claim": "(Fig. com_analysis caption) With c_1 as x and c_2 as y, the inflow that raises an action points "
+                 "opposite to that action's direction.",
+        "verdict": "holds" if len(opposite) == len(main) else "partly" if opposite else "does not hold",
+        "evidence": "fitted map per training seed (s, offset): " + ", ".join(
+            f"{r['sign']:+d}, {r['offset_deg']:.0f} deg" for r in main)
+                    + "; holds: s = +1 and offset within 22.5 deg of 180 for every seed (any rotation of the "
+                    "message space is an equally good solution, so the offset need not be 180)",
         "figure": data["figures"][1],
     }]

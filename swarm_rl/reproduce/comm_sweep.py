@@ -139,4 +139,10 @@ def claims(data: dict) -> list[dict]:
                     f"{spread:.0f}); largest adjacent drop: n={largest[1]} -> {largest[0]} "
                     f"({drops[largest]:.0f}); holds: the 2 -> 1 drop is the largest and > 2x the seed spread",
         "figure": data["figures"][0],
+    }, {
+        "claim": "The n = 2 policy achieves performance comparable to the full message size (n = 25).",
+        "verdict": "holds" if mean[2] >= mean[25] - 10 else "partly" if mean[2] >= mean[25] - 25 else "does not hold",
+        "evidence": f"CR averaged over K and seeds: n=2 {mean[2]:.0f}, n=25 {mean[25]:.0f}; holds: within 10 points, "
+                    "partly: within 25",
+        "figure": data["figures"][0],
     }]
