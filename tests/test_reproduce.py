@@ -105,6 +105,14 @@ def test_wilson_interval_matches_known_values():
     assert wilson_interval(7, 7)[1] == pytest.approx(100.0)
 
 
+@pytest.mark.parametrize("trials", [3, 25, 50])
+def test_wilson_interval_contains_the_rate_exactly_at_zero_and_all(trials):
+    lo, hi = wilson_interval(0, trials)
+    assert lo == 0.0 < hi
+    lo, hi = wilson_interval(trials, trials)
+    assert lo < hi == 100.0
+
+
 def test_t_interval_uses_the_student_quantile():
     lo, hi = t_interval(10.0, 2.0, 5)
     assert (hi - lo) / 2 == pytest.approx(2.776445 * 2.0 / math.sqrt(5), rel=1e-5)

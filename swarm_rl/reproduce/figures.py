@@ -26,12 +26,12 @@ def plot_with_intervals(rows: list[dict], path: str | Path, *, policies: list[st
         cells = sorted((r for r in rows if r["policy"] == name), key=lambda r: r["num_agents"])
         k = [r["num_agents"] * (1 + 0.02 * (i - len(policies) / 2)) for r in cells]  # dodge
         mean = _nan_safe([r["mean_time"] for r in cells])
-        lo = [m - r["time_lo"] if not math.isnan(r["time_lo"]) else 0 for m, r in zip(mean, cells)]
-        hi = [r["time_hi"] - m if not math.isnan(r["time_hi"]) else 0 for m, r in zip(mean, cells)]
+        lo = [max(0.0, m - r["time_lo"]) if not math.isnan(r["time_lo"]) else 0 for m, r in zip(mean, cells)]
+        hi = [max(0.0, r["time_hi"] - m) if not math.isnan(r["time_hi"]) else 0 for m, r in zip(mean, cells)]
         ax_t.errorbar(k, mean, yerr=[lo, hi], marker="o", capsize=3, label=name)
         cr = [r["convergence_rate"] for r in cells]
-        ax_cr.errorbar(k, cr, yerr=[[c - r["cr_lo"] for c, r in zip(cr, cells)],
-                                    [r["cr_hi"] - c for c, r in zip(cr, cells)]],
+        ax_cr.errorbar(k, cr, yerr=[[max(0.0, c - r["cr_lo"]) for c, r in zip(cr, cells)],
+                                    [max(0.0, r["cr_hi"] - c) for c, r in zip(cr, cells)]],
                        marker="o", capsize=3, label=name)
     ax_t.set(xlabel="number of agents K", ylabel=f"{time_name} [steps] (successful trials)",
              xscale="log", title="completion time (95% t-interval)")

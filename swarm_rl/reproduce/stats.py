@@ -22,7 +22,7 @@ def wilson_interval(successes: int, trials: int, *, z: float = Z95) -> tuple[flo
     denom = 1 + z * z / trials
     centre = (p + z * z / (2 * trials)) / denom
     half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
-    return 100.0 * max(0.0, centre - half), 100.0 * min(1.0, centre + half)
+    return 100.0 * min(p, max(0.0, centre - half)), 100.0 * max(p, min(1.0, centre + half))
 
 
 def t_interval(mean: float, std: float, n: int, *, level: float = 0.95) -> tuple[float, float]:
