@@ -49,7 +49,7 @@ def checkpoints_section(found: dict) -> str:
             shared = {k: v for k, v in cfg.items() if k not in ("comm_size", "seed", "logger")}
             distinct.setdefault(json.dumps(shared, sort_keys=True), []).append(path)
     blocks = [f"<details><summary>full stored config of {', '.join(f'`{p}`' for p in paths[:3])}"
-              f"{f' and {len(paths) - 3} more' if len(paths) > 3 else ''} (comm_size, seed and logger differ)"
+              f"{f' and {len(paths) - 3} more' if len(paths) > 3 else ''} (comm_size, seed and logger omitted)"
               f"</summary>\n\n```json\n{json.dumps(json.loads(text), indent=1)}\n```\n</details>"
               for text, paths in distinct.items()]
     return "\n".join(lines) + "\n\n" + "\n\n".join(blocks)
