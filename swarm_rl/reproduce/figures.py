@@ -13,28 +13,29 @@ import matplotlib.pyplot as plt  # noqa: E402
 from swarm_rl.evaluation.render import draw_frame  # noqa: E402
 
 
-def _nan_safe(values):
-    return [v if not math.isnan(v) else float("nan") for v in values]
-
-
 def plot_with_intervals(rows: list[dict], path: str | Path, *, policies: list[str], time_name: str,
                         title: str = "") -> Path:
     """Mean time (successful trials, bar = 95% t-interval) and convergence rate (bar = 95%
-    Wilson interval) against K, one line per policy."""
+    Wilson interval) against K, one line per policy. The time axis is logarithmic and spans
+    the means; a wider interval (few successes) runs off the axes rather than squash them."""
     fig, (ax_t, ax_cr) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    means = [r["mean_time"] for r in rows if not math.isnan(r["mean_time"])]
     for i, name in enumerate(policies):
         cells = sorted((r for r in rows if r["policy"] == name), key=lambda r: r["num_agents"])
         k = [r["num_agents"] * (1 + 0.02 * (i - len(policies) / 2)) for r in cells]  # dodge
-        mean = _nan_safe([r["mean_time"] for r in cells])
+        mean = [r["mean_time"] for r in cells]
         lo = [max(0.0, m - r["time_lo"]) if not math.isnan(r["time_lo"]) else 0 for m, r in zip(mean, cells)]
         hi = [max(0.0, r["time_hi"] - m) if not math.isnan(r["time_hi"]) else 0 for m, r in zip(mean, cells)]
+        lo = [min(d, 0.99 * m) if not math.isnan(m) else 0 for d, m in zip(lo, mean)]  # log axis: stay > 0
         ax_t.errorbar(k, mean, yerr=[lo, hi], marker="o", capsize=3, label=name)
         cr = [r["convergence_rate"] for r in cells]
         ax_cr.errorbar(k, cr, yerr=[[max(0.0, c - r["cr_lo"]) for c, r in zip(cr, cells)],
                                     [max(0.0, r["cr_hi"] - c) for c, r in zip(cr, cells)]],
                        marker="o", capsize=3, label=name)
     ax_t.set(xlabel="number of agents K", ylabel=f"{time_name} [steps] (successful trials)",
-             xscale="log", title="completion time (95% t-interval)")
+             xscale="log", yscale="log", title="completion time (95% t-interval)")
+    if means:
+        ax_t.set_ylim(0.7 * min(means), 1.5 * max(means))
     ax_cr.set(xlabel="number of agents K", ylabel="convergence rate [%]", xscale="log",
               ylim=(-5, 105), title="convergence rate (95% Wilson interval)")
     for ax in (ax_t, ax_cr):
