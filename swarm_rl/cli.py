@@ -1,4 +1,4 @@
-"""Command line: ``swarm-rl train``, ``evaluate``, ``render`` and ``export``."""
+"""Command line: ``swarm-rl train``, ``evaluate``, ``render``, ``export`` and ``reproduce``."""
 
 from __future__ import annotations
 
@@ -87,6 +87,18 @@ def build_parser() -> argparse.ArgumentParser:
                          "the metadata goes to <out>.json")
     ex.add_argument("--format", choices=["export", "torchscript", "onnx"],
                     help="default: from the suffix of --out")
+
+    rp = sub.add_parser("reproduce", help="the paper's section 6 figures, tables and DIR/report.md")
+    rp.add_argument("--out", type=Path, required=True, help="output folder DIR")
+    rp.add_argument("--quick", action="store_true", help="tiny sizes (smoke test; numbers meaningless)")
+    rp.add_argument("--sections", type=lambda t: [s for s in t.split(",") if s],
+                    help="comma-separated sections to (re)run (default: all); the report is "
+                         "rebuilt from every section found in DIR")
+    rp.add_argument("--sweep-dir", type=Path, default=None,
+                    help="folder of the communication sweep's policy files (default checkpoints/sweep)")
+    rp.add_argument("--seed", type=int, default=1000, help="seed of the evaluation initial states")
+    rp.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    rp.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     return parser
 
 
@@ -141,14 +153,26 @@ def _export(args) -> None:
     print(f"wrote {program}, {meta}")
 
 
+def _reproduce(args) -> None:
+    from swarm_rl.reproduce import Settings, reproduce
+
+    settings = Settings(quick=args.quick, progress=not args.no_progress, seed=args.seed,
+                        command="swarm-rl " + " ".join(sys.argv[1:] if args.argv is None else args.argv))
+    if args.sweep_dir is not None:
+        settings.sweep_dir = args.sweep_dir
+    print(f"wrote {reproduce(args.out, sections=args.sections, settings=settings)}")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    args.argv = argv
     if getattr(args, "threads", 1) < 1:
         print("swarm-rl: error: --threads must be >= 1", file=sys.stderr)
         return 2
     torch.set_num_threads(getattr(args, "threads", 1))
     try:
-        commands = {"train": _train, "evaluate": _evaluate, "render": _render, "export": _export}
+        commands = {"train": _train, "evaluate": _evaluate, "render": _render, "export": _export,
+                    "reproduce": _reproduce}
         commands[args.command](args)
     except ValueError as error:
         print(f"swarm-rl: error: {error}", file=sys.stderr)

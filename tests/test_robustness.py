@@ -30,6 +30,6 @@ def test_compare_reads_the_convergence_drop_then_the_time_growth():
         _row("circumcenter", "agent_failure", 0.0, 60, 20), _row("circumcenter", "agent_failure", 0.3, 60, 20),
     ]
     verdicts = {c["fault"]: c["verdict"] for c in compare(rows, "learned")}
-    assert verdicts == {"message_dropout": "less gracefully", "visibility": "more gracefully",
-                        "agent_failure": "about as gracefully"}
+    assert verdicts == {"message_dropout": "less gracefully than", "visibility": "more gracefully than",
+                        "agent_failure": "about as gracefully as"}
     assert degradation(rows, "learned", "message_dropout")["cr_drop"] == 10

@@ -79,13 +79,13 @@ def compare(rows: list[dict], learned: str, baseline: str = "circumcenter") -> l
     for fault in dict.fromkeys(r["fault"] for r in rows):
         a, b = degradation(rows, learned, fault), degradation(rows, baseline, fault)
         if abs(a["cr_drop"] - b["cr_drop"]) > CR_TIE:
-            verdict = "more gracefully" if a["cr_drop"] < b["cr_drop"] else "less gracefully"
+            verdict = "more gracefully than" if a["cr_drop"] < b["cr_drop"] else "less gracefully than"
         elif math.isnan(a["time_ratio"]) or math.isnan(b["time_ratio"]):
-            verdict = "undecided (no successes at a level)"
+            verdict = "undecided (no successes at a level) against"
         elif abs(a["time_ratio"] - b["time_ratio"]) <= TIME_TIE:
-            verdict = "about as gracefully"
+            verdict = "about as gracefully as"
         else:
-            verdict = "more gracefully" if a["time_ratio"] < b["time_ratio"] else "less gracefully"
+            verdict = "more gracefully than" if a["time_ratio"] < b["time_ratio"] else "less gracefully than"
         out.append({"fault": fault, "learned": learned, "baseline": baseline, "verdict": verdict,
                     **{f"learned_{k}": v for k, v in a.items()}, **{f"baseline_{k}": v for k, v in b.items()}})
     return out
@@ -116,6 +116,7 @@ def plot_fault_sweep(rows: list[dict], path: str | Path) -> Path:
             ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
