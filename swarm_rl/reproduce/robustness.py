@@ -71,6 +71,8 @@ def markdown(data: dict) -> str:
             f"degrades {v['verdict']} circumcenter |"
         )
     out.append("")
+    out.append("The circumcenter law and the expert send no messages, so message dropout and noise cannot affect "
+               "them; for those two faults the comparison only says how much the learned policy loses.")
     out.append("Graceful = the smaller drop of convergence rate from no fault to the worst level; within 2 points, "
                "the smaller growth of mean t_RV decides (within 0.05 of each other: about as gracefully).")
     for fault in data["levels"]:
