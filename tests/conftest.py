@@ -5,3 +5,37 @@ import torch
 @pytest.fixture(autouse=True)
 def _one_thread():
     torch.set_num_threads(1)
+
+
+@pytest.fixture
+def train_until_killed():
+    """``train_until_killed(args, out_dir, iterations=N)``: see :func:`_train_until_killed`."""
+    return _train_until_killed
+
+
+def _train_until_killed(args: list[str], out_dir, *, iterations: int, after: int = 3) -> int:
+    """Run ``swarm-rl train args`` in a subprocess, SIGKILL it once its checkpoint in
+    ``out_dir`` holds at least ``after`` batches, and return the batches it kept."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from swarm_rl.trainers import checkpoint as ckpt
+
+    checkpoint = out_dir / "checkpoint.pt"
+    proc = subprocess.Popen([sys.executable, "-m", "swarm_rl.cli", "train", "--no-progress", *args],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    try:
+        while time.time() < deadline:
+            if checkpoint.exists() and ckpt.load(checkpoint)["iteration"] >= after:
+                break
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    stopped_at = ckpt.load(checkpoint)["iteration"]
+    assert after <= stopped_at < iterations, "the run was not interrupted mid-way"
+    return stopped_at

@@ -1,12 +1,5 @@
-import os
-import signal
-import subprocess
-import sys
-import time
-
 import pytest
 import torch
-
 from torchrl.collectors import Collector
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 
@@ -79,26 +72,14 @@ def test_critic_warmup_keeps_the_policy_and_the_unroll_reproduces_the_collected_
         assert metrics["train/clip_fraction"] == 0.0
 
 
-def test_finetune_resume_after_kill_matches_an_uninterrupted_run(tmp_path, imitation_policy):
+def test_finetune_resume_after_kill_matches_an_uninterrupted_run(tmp_path, imitation_policy, train_until_killed):
     iterations = 10
     extra = [f"init={imitation_policy}", f"train.iterations={iterations}", "ppo.kl_coef=0.1", "ppo.critic_warmup=2"]
     straight = finetune_ppo.train(_config(tmp_path / "straight", *extra), progress=False)["net"]
 
     killed = tmp_path / "killed"
     args = [*TINY, f"logger.out_dir={killed}", *extra, "logger.checkpoint_interval=1"]
-    proc = subprocess.Popen([sys.executable, "-m", "swarm_rl.cli", "train", "--no-progress", *args],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 120
-    try:
-        while time.time() < deadline:
-            if (killed / "checkpoint.pt").exists() and ckpt.load(killed / "checkpoint.pt")["iteration"] >= 3:
-                break
-            time.sleep(0.05)
-        os.kill(proc.pid, signal.SIGKILL)
-    finally:
-        proc.wait()
-    stopped_at = ckpt.load(killed / "checkpoint.pt")["iteration"]
-    assert 3 <= stopped_at < iterations, "the run was not interrupted mid-way"
+    stopped_at = train_until_killed(args, killed, iterations=iterations)
 
     resumed = finetune_ppo.train(load_config(args), resume=True, progress=False)
     assert len(resumed["history"]) == iterations - stopped_at

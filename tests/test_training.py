@@ -1,9 +1,3 @@
-import os
-import signal
-import subprocess
-import sys
-import time
-
 import pytest
 import torch
 
@@ -69,25 +63,13 @@ def test_checkpoint_round_trip_and_mismatch_errors(tmp_path):
         load_learned_policy(tmp_path / "other.pt", env)
 
 
-def test_resume_after_kill_matches_an_uninterrupted_run(tmp_path):
+def test_resume_after_kill_matches_an_uninterrupted_run(tmp_path, train_until_killed):
     iterations = 14
     straight = train(_config(tmp_path / "straight", f"train.iterations={iterations}"), progress=False)["net"]
 
     killed = tmp_path / "killed"
     args = [*TINY, f"logger.out_dir={killed}", f"train.iterations={iterations}", "logger.checkpoint_interval=1"]
-    proc = subprocess.Popen([sys.executable, "-m", "swarm_rl.cli", "train", "--no-progress", *args],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 120
-    try:
-        while time.time() < deadline:
-            if (killed / "checkpoint.pt").exists() and ckpt.load(killed / "checkpoint.pt")["iteration"] >= 3:
-                break
-            time.sleep(0.05)
-        os.kill(proc.pid, signal.SIGKILL)
-    finally:
-        proc.wait()
-    stopped_at = ckpt.load(killed / "checkpoint.pt")["iteration"]
-    assert 3 <= stopped_at < iterations, "the run was not interrupted mid-way"
+    stopped_at = train_until_killed(args, killed, iterations=iterations)
 
     resumed = train(load_config(args), resume=True, progress=False)
     assert len(resumed["history"]) == iterations - stopped_at

@@ -27,13 +27,21 @@ from tqdm.auto import tqdm
 
 from swarm_rl import keys
 from swarm_rl.envs import make_env
-from swarm_rl.evaluation import evaluate, format_table, write_results
+from swarm_rl.evaluation import evaluate
 from swarm_rl.evaluation.policies import resolve_policy
 from swarm_rl.modules.mixture import ExpertMixture
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor, make_primer
 from swarm_rl.objectives import ImitationLoss
 from swarm_rl.trainers import checkpoint as ckpt
 from swarm_rl.trainers.config import load_config
+from swarm_rl.trainers.loop import (
+    end_of_batch,
+    eval_metrics,
+    eval_postfix,
+    final_evaluation,
+    log_metrics,
+    make_logger,
+)
 
 SEGMENT_KEYS = (keys.OBSERVATION, keys.NEIGHBOUR_BINS, keys.MESSAGE, keys.IS_INIT, keys.EXPERT_ACTION)
 
@@ -43,34 +51,6 @@ def to_segments(batch: TensorDictBase, length: int, select=SEGMENT_KEYS) -> Tens
     loss: the ``select`` keys) needs."""
     data = batch.select(*select).detach()
     return data.reshape(batch.shape[0], batch.shape[1] // length, length)
-
-
-def make_logger(cfg: DictConfig, out_dir: Path):
-    if cfg.logger.backend == "none":
-        return None
-    if cfg.logger.backend == "tensorboard":
-        from torchrl.record.loggers.tensorboard import TensorboardLogger
-
-        return TensorboardLogger(exp_name="train", log_dir=str(out_dir))
-    from torchrl.record.loggers.csv import CSVLogger
-
-    return CSVLogger(exp_name="train", log_dir=str(out_dir))
-
-
-def _log(logger, metrics: dict, step: int) -> None:
-    if logger is not None:
-        for name, value in metrics.items():
-            logger.log_scalar(name, float(value), step=step)
-
-
-def _eval_metrics(rows: list[dict]) -> dict:
-    """``eval/convergence_rate_K10`` for the learned policy, ``eval/circumcenter/...`` for others."""
-    out = {}
-    for r in rows:
-        prefix = "eval/" if r["policy"] == "learned" else f"eval/{r['policy']}/"
-        out[f"{prefix}convergence_rate_K{r['num_agents']}"] = r["convergence_rate"]
-        out[f"{prefix}mean_time_K{r['num_agents']}"] = r["mean_time"]
-    return out
 
 
 def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> dict:
@@ -146,8 +126,8 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
         return rows
 
     if cfg.eval.interval:  # the baselines on the same evaluation states, logged once
-        baselines = _eval_metrics(evaluate_policies(list(cfg.eval.agents), cfg.eval.trials, list(cfg.eval.baselines)))
-        _log(logger, baselines, start)
+        baselines = eval_metrics(evaluate_policies(list(cfg.eval.agents), cfg.eval.trials, list(cfg.eval.baselines)))
+        log_metrics(logger, baselines, start)
 
     # ----- training loop -----------------------------------------------------------
     metrics: dict = {}
@@ -186,23 +166,13 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
         }
         mixture.beta *= cfg.collector.beta_decay
         done = iteration + 1
-        if cfg.eval.interval and (done % cfg.eval.interval == 0 or done == cfg.train.iterations):
-            metrics.update(_eval_metrics(evaluate_policies(list(cfg.eval.agents), cfg.eval.trials, ["learned"])))
-        _log(logger, metrics, done)
-        history.append(metrics)
-        bar.set_postfix(loss=f"{metrics['train/loss']:.3f}", agree=f"{metrics['train/agreement']:.2f}",
-                        **{f"t_{k.rsplit('_', 1)[-1]}": f"{v:.1f}" for k, v in metrics.items()
-                           if k.startswith("eval/mean_time")})
-        if done % cfg.logger.checkpoint_interval == 0 or done == cfg.train.iterations:
-            save(done, metrics)
+        end_of_batch(cfg, done, metrics, logger=logger, history=history, evaluate_policies=evaluate_policies,
+                     save=save)
+        bar.set_postfix(loss=f"{metrics['train/loss']:.3f}", agree=f"{metrics['train/agreement']:.2f}", **eval_postfix(metrics))
     collector.shutdown()
 
     # ----- final evaluation ----------------------------------------------------------
-    rows = evaluate_policies(list(cfg.eval.final_agents), cfg.eval.final_trials, [*cfg.eval.baselines, "learned"])
-    write_results(rows, out_dir / "eval")
-    ckpt.export_policy(ckpt.load(checkpoint_path), out_dir / "policy.pt")
-    print(format_table(rows))
-    print(f"wrote {checkpoint_path}, {out_dir / 'policy.pt'} and {out_dir / 'eval'}")
+    rows = final_evaluation(cfg, evaluate_policies, checkpoint_path, out_dir)
     return {"history": history, "rows": rows, "net": net}
 
 

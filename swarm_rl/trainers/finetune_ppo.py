@@ -28,13 +28,21 @@ from tqdm.auto import tqdm
 
 from swarm_rl import keys
 from swarm_rl.envs import make_env
-from swarm_rl.evaluation import evaluate, format_table, write_results
+from swarm_rl.evaluation import evaluate
 from swarm_rl.evaluation.policies import resolve_policy
 from swarm_rl.modules.critic import CentralizedCritic, make_critic
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor, make_primer
 from swarm_rl.objectives.ppo import FinetuneLoss
 from swarm_rl.trainers import checkpoint as ckpt
-from swarm_rl.trainers.dagger import _eval_metrics, _log, make_logger, to_segments
+from swarm_rl.trainers.dagger import to_segments
+from swarm_rl.trainers.loop import (
+    end_of_batch,
+    eval_metrics,
+    eval_postfix,
+    final_evaluation,
+    log_metrics,
+    make_logger,
+)
 
 PPO_KEYS = (keys.OBSERVATION, keys.NEIGHBOUR_BINS, keys.MESSAGE, keys.IS_INIT, keys.ACTION,
             keys.ACTION_LOG_PROB, keys.ADVANTAGE, keys.VALUE_TARGET, keys.STATE)
@@ -119,7 +127,7 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
         return rows
 
     if cfg.eval.interval and cfg.eval.baselines:  # the baselines on the same evaluation states, logged once
-        _log(logger, _eval_metrics(evaluate_policies(list(cfg.eval.agents), cfg.eval.trials,
+        log_metrics(logger, eval_metrics(evaluate_policies(list(cfg.eval.agents), cfg.eval.trials,
                                                      list(cfg.eval.baselines))), start)
 
     # ----- training loop -----------------------------------------------------------
@@ -156,21 +164,11 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
             "time/update_s": time.perf_counter() - t1,
         })
         done = iteration + 1
-        if cfg.eval.interval and (done % cfg.eval.interval == 0 or done == cfg.train.iterations):
-            metrics.update(_eval_metrics(evaluate_policies(list(cfg.eval.agents), cfg.eval.trials, ["learned"])))
-        _log(logger, metrics, done)
-        history.append(metrics)
-        bar.set_postfix(reward=f"{metrics['collect/reward_per_step']:.2f}",
-                        **{f"t_{k.rsplit('_', 1)[-1]}": f"{v:.1f}" for k, v in metrics.items()
-                           if k.startswith("eval/mean_time")})
-        if done % cfg.logger.checkpoint_interval == 0 or done == cfg.train.iterations:
-            save(done, metrics)
+        end_of_batch(cfg, done, metrics, logger=logger, history=history, evaluate_policies=evaluate_policies,
+                     save=save)
+        bar.set_postfix(reward=f"{metrics['collect/reward_per_step']:.2f}", **eval_postfix(metrics))
     collector.shutdown()
 
     # ----- final evaluation ----------------------------------------------------------
-    rows = evaluate_policies(list(cfg.eval.final_agents), cfg.eval.final_trials, [*cfg.eval.baselines, "learned"])
-    write_results(rows, out_dir / "eval")
-    ckpt.export_policy(ckpt.load(checkpoint_path), out_dir / "policy.pt")
-    print(format_table(rows))
-    print(f"wrote {checkpoint_path}, {out_dir / 'policy.pt'} and {out_dir / 'eval'}")
+    rows = final_evaluation(cfg, evaluate_policies, checkpoint_path, out_dir)
     return {"history": history, "rows": rows, "net": net}

@@ -1,0 +1,79 @@
+"""What every trainer's loop shares: the logger, the end of a batch, the final evaluation.
+
+A trainer passes two closures: ``evaluate_policies(agents, trials, policies) -> rows`` (the
+learned policy is named ``"learned"``) and ``save(iteration, metrics)`` (its atomic
+checkpoint).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from omegaconf import DictConfig
+
+from swarm_rl.evaluation import format_table, write_results
+from swarm_rl.trainers import checkpoint as ckpt
+
+
+def make_logger(cfg: DictConfig, out_dir: Path):
+    """torchrl's CSV (default) or TensorBoard logger, or ``None`` (``logger.backend``)."""
+    if cfg.logger.backend == "none":
+        return None
+    if cfg.logger.backend == "tensorboard":
+        from torchrl.record.loggers.tensorboard import TensorboardLogger
+
+        return TensorboardLogger(exp_name="train", log_dir=str(out_dir))
+    from torchrl.record.loggers.csv import CSVLogger
+
+    return CSVLogger(exp_name="train", log_dir=str(out_dir))
+
+
+def log_metrics(logger, metrics: dict, step: int) -> None:
+    if logger is not None:
+        for name, value in metrics.items():
+            logger.log_scalar(name, float(value), step=step)
+
+
+def eval_metrics(rows: list[dict]) -> dict:
+    """``eval/convergence_rate_K10`` for the learned policy, ``eval/circumcenter/...`` for others."""
+    out = {}
+    for r in rows:
+        prefix = "eval/" if r["policy"] == "learned" else f"eval/{r['policy']}/"
+        out[f"{prefix}convergence_rate_K{r['num_agents']}"] = r["convergence_rate"]
+        out[f"{prefix}mean_time_K{r['num_agents']}"] = r["mean_time"]
+    return out
+
+
+def end_of_batch(
+    cfg: DictConfig,
+    done: int,
+    metrics: dict,
+    *,
+    logger,
+    history: list[dict],
+    evaluate_policies: Callable,
+    save: Callable[[int, dict], None],
+) -> None:
+    """After ``done`` batches: periodic evaluation, logging, periodic checkpoint."""
+    if cfg.eval.interval and (done % cfg.eval.interval == 0 or done == cfg.train.iterations):
+        metrics.update(eval_metrics(evaluate_policies(list(cfg.eval.agents), cfg.eval.trials, ["learned"])))
+    log_metrics(logger, metrics, done)
+    history.append(metrics)
+    if done % cfg.logger.checkpoint_interval == 0 or done == cfg.train.iterations:
+        save(done, metrics)
+
+
+def eval_postfix(metrics: dict) -> dict:
+    """Progress-bar fields of the latest evaluation (``t_K10=...``)."""
+    return {f"t_{k.rsplit('_', 1)[-1]}": f"{v:.1f}" for k, v in metrics.items() if k.startswith("eval/mean_time")}
+
+
+def final_evaluation(cfg: DictConfig, evaluate_policies: Callable, checkpoint_path: Path, out_dir: Path) -> list[dict]:
+    """The final table (baselines and the learned policy), its files, and ``policy.pt``."""
+    rows = evaluate_policies(list(cfg.eval.final_agents), cfg.eval.final_trials, [*cfg.eval.baselines, "learned"])
+    write_results(rows, out_dir / "eval")
+    ckpt.export_policy(ckpt.load(checkpoint_path), out_dir / "policy.pt")
+    print(format_table(rows))
+    print(f"wrote {checkpoint_path}, {out_dir / 'policy.pt'} and {out_dir / 'eval'}")
+    return rows
