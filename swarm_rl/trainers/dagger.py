@@ -27,8 +27,6 @@ from tqdm.auto import tqdm
 
 from swarm_rl import keys
 from swarm_rl.envs import make_env
-from swarm_rl.evaluation import evaluate
-from swarm_rl.evaluation.policies import resolve_policy
 from swarm_rl.modules.mixture import ExpertMixture
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor, make_primer
 from swarm_rl.objectives import ImitationLoss
@@ -41,6 +39,7 @@ from swarm_rl.trainers.loop import (
     final_evaluation,
     log_metrics,
     make_logger,
+    policy_evaluator,
 )
 
 SEGMENT_KEYS = (keys.OBSERVATION, keys.NEIGHBOUR_BINS, keys.MESSAGE, keys.IS_INIT, keys.EXPERT_ACTION)
@@ -114,16 +113,7 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
         )
         ckpt.save_atomic(payload, checkpoint_path)
 
-    def evaluate_policies(agents, trials, policies):
-        def factory(name, env):
-            return make_actor(net) if name == "learned" else resolve_policy(name, env)
-
-        net.eval()
-        rows = evaluate(task=cfg.task, policies=policies, agents=agents, trials=trials,
-                        seed=cfg.eval.seed, env_kwargs=dict(cfg.env.params), make_policy=factory,
-                        progress=False)
-        net.train()
-        return rows
+    evaluate_policies = policy_evaluator(cfg, net)
 
     if cfg.eval.interval:  # the baselines on the same evaluation states, logged once
         baselines = eval_metrics(evaluate_policies(list(cfg.eval.agents), cfg.eval.trials, list(cfg.eval.baselines)))

@@ -28,8 +28,6 @@ from tqdm.auto import tqdm
 
 from swarm_rl import keys
 from swarm_rl.envs import make_env
-from swarm_rl.evaluation import evaluate
-from swarm_rl.evaluation.policies import resolve_policy
 from swarm_rl.modules.critic import CentralizedCritic, make_critic
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor, make_primer
 from swarm_rl.objectives.ppo import FinetuneLoss
@@ -42,6 +40,7 @@ from swarm_rl.trainers.loop import (
     final_evaluation,
     log_metrics,
     make_logger,
+    policy_evaluator,
 )
 
 PPO_KEYS = (keys.OBSERVATION, keys.NEIGHBOUR_BINS, keys.MESSAGE, keys.IS_INIT, keys.ACTION,
@@ -116,15 +115,7 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
                        rng={"env": base_env.rng.get_state(), "torch": torch.get_rng_state()})
         ckpt.save_atomic(payload, checkpoint_path)
 
-    def evaluate_policies(agents, trials, policies):
-        def factory(name, env):
-            return make_actor(net) if name == "learned" else resolve_policy(name, env)
-
-        net.eval()
-        rows = evaluate(task=cfg.task, policies=policies, agents=agents, trials=trials, seed=cfg.eval.seed,
-                        env_kwargs=dict(cfg.env.params), make_policy=factory, progress=False)
-        net.train()
-        return rows
+    evaluate_policies = policy_evaluator(cfg, net)
 
     if cfg.eval.interval and cfg.eval.baselines:  # the baselines on the same evaluation states, logged once
         log_metrics(logger, eval_metrics(evaluate_policies(list(cfg.eval.agents), cfg.eval.trials,

@@ -12,8 +12,27 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
-from swarm_rl.evaluation import format_table, write_results
+from swarm_rl.evaluation import evaluate, format_table, write_results
+from swarm_rl.evaluation.policies import resolve_policy
 from swarm_rl.trainers import checkpoint as ckpt
+
+
+def policy_evaluator(cfg: DictConfig, net) -> Callable:
+    """``evaluate_policies(agents, trials, policies) -> rows`` on the run's evaluation states:
+    ``"learned"`` is ``net`` (most likely action), any other name a law or a checkpoint."""
+    from swarm_rl.modules.policy import make_actor
+
+    def evaluate_policies(agents, trials, policies):
+        def factory(name, env):
+            return make_actor(net) if name == "learned" else resolve_policy(name, env)
+
+        net.eval()
+        rows = evaluate(task=cfg.task, policies=policies, agents=agents, trials=trials, seed=cfg.eval.seed,
+                        env_kwargs=dict(cfg.env.params), make_policy=factory, progress=False)
+        net.train()
+        return rows
+
+    return evaluate_policies
 
 
 def make_logger(cfg: DictConfig, out_dir: Path):
