@@ -1,4 +1,4 @@
-"""Shared machinery of the swarm environments: validation, specs, batched reset, seeding.
+"""Shared machinery of the swarm environments: specs, batched reset, seeding, failures.
 
 A task subclasses :class:`SwarmEnv` and provides the task-specific pieces: how to sample a
 state, which states are acceptable starts, the control force, the observation, the goal
@@ -24,28 +24,9 @@ from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from swarm_rl import keys
+from swarm_rl.envs import checks, rewards
 from swarm_rl.envs.dynamics import clip_norm, double_integrator, pd_control
 from swarm_rl.envs.geometry import action_centres, num_bins
-from swarm_rl.envs import rewards
-
-
-def _positive(name: str, value: float) -> float:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-    return float(value)
-
-
-def _non_negative(name: str, value: float) -> float:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-    return float(value)
-
-
-def _batch_size(batch_size: int | Sequence[int] | torch.Size) -> torch.Size:
-    size = torch.Size([batch_size] if isinstance(batch_size, int) else batch_size)
-    if len(size) != 1 or size[0] < 1:
-        raise ValueError(f"batch_size must be [B] with B >= 1, got {list(size)}")
-    return size
 
 
 def sample_disc(shape: Sequence[int], radius: float, generator: torch.Generator, device) -> torch.Tensor:
@@ -105,7 +86,7 @@ class SwarmEnv(EnvBase):
     ):
         if not isinstance(num_agents, int) or num_agents < self.min_agents:
             raise ValueError(f"num_agents must be an integer >= {self.min_agents}, got {num_agents!r}")
-        self.d_lim = _positive("d_lim", d_lim)
+        self.d_lim = checks.positive("d_lim", d_lim)
         if not (isinstance(r_in, (int, float)) and 0 < r_in < d_lim):
             raise ValueError(f"r_in must lie in (0, d_lim) = (0, {d_lim}), got {r_in!r}")
         if not isinstance(num_sectors, int) or num_sectors < 1:
@@ -114,16 +95,16 @@ class SwarmEnv(EnvBase):
             raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}")
         if not isinstance(max_resample, int) or max_resample < 1:
             raise ValueError(f"max_resample must be an integer >= 1, got {max_resample!r}")
-        self.step_penalty = _non_negative("step_penalty", step_penalty)
-        super().__init__(device=device or "cpu", batch_size=_batch_size(batch_size))
+        self.step_penalty = checks.non_negative("step_penalty", step_penalty)
+        super().__init__(device=device or "cpu", batch_size=checks.batch_size(batch_size))
         self.num_agents = num_agents
         self.r_in = float(r_in)
         self.num_sectors = num_sectors
         self.num_bins = num_bins(num_sectors)
-        self.dt = _positive("dt", dt)
-        self.kp, self.kd = _positive("kp", kp), _positive("kd", kd)
-        self.u_max = _positive("u_max", u_max)
-        self.disc_radius = _positive("disc_radius", disc_radius)
+        self.dt = checks.positive("dt", dt)
+        self.kp, self.kd = checks.positive("kp", kp), checks.positive("kd", kd)
+        self.u_max = checks.positive("u_max", u_max)
+        self.disc_radius = checks.positive("disc_radius", disc_radius)
         self.horizon = horizon
         self.expert_labels = bool(expert_labels)
         self.max_resample = max_resample
@@ -266,7 +247,7 @@ class SwarmEnv(EnvBase):
         else:
             fresh = self._sample_valid(len(rows))
         fresh["step_count"] = torch.zeros(len(rows), 1, dtype=torch.int64, device=self.device)
-        failure_step = None if tensordict is None else self._checked_failures(tensordict.get(keys.FAILURE_STEP, None))
+        failure_step = self._failures(tensordict)
         fresh_out = self._output(fresh, None if failure_step is None else failure_step[rows] <= 0)
         for name in ("done", "terminated", "truncated"):  # an episode never starts done
             fresh_out[name] = torch.zeros_like(fresh_out[name])
@@ -280,8 +261,10 @@ class SwarmEnv(EnvBase):
         return out.exclude(keys.REWARD)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = self._checked_action(tensordict.get(keys.ACTION, None))
-        failure_step = self._checked_failures(tensordict.get(keys.FAILURE_STEP, None))
+        action = checks.checked_action(
+            tensordict.get(keys.ACTION, None), shape=(*self.batch_size, self.num_agents), num_bins=self.num_bins
+        )
+        failure_step = self._failures(tensordict)
         state = self._physics
         offsets = self.action_centres[action]  # [B, K, 2]
         force = clip_norm(self._control(state, offsets), self.u_max)
@@ -301,15 +284,15 @@ class SwarmEnv(EnvBase):
         self._last = self._output(physics, failed, previous=self._last)
         return self._last
 
-    def _checked_failures(self, failure_step: torch.Tensor | None) -> torch.Tensor | None:
-        if failure_step is None:
+    def _failures(self, tensordict: TensorDictBase | None) -> torch.Tensor | None:
+        """The failure steps [B, K] handed in with a reset or a step, if any."""
+        if tensordict is None:
             return None
-        if not self.supports_failures:
-            raise ValueError(f"{keys.FAILURE_STEP!r}: agent failures are not defined for the {self.task} task")
-        expected = (*self.batch_size, self.num_agents)
-        if failure_step.shape != expected:
-            raise ValueError(f"{keys.FAILURE_STEP!r} must have shape {list(expected)}, got {list(failure_step.shape)}")
-        return failure_step.to(self.device)
+        failure_step = checks.checked_failures(
+            tensordict.get(keys.FAILURE_STEP, None), shape=(*self.batch_size, self.num_agents),
+            supported=self.supports_failures, task=self.task,
+        )
+        return None if failure_step is None else failure_step.to(self.device)
 
     def _output(self, state: TensorDict, failed: torch.Tensor | None = None, previous: TensorDict | None = None) -> TensorDict:
         """Everything the env emits about a batch of states (any batch size ``[n]``);
@@ -336,19 +319,3 @@ class SwarmEnv(EnvBase):
             batch_size=state.batch_size,
             device=self.device,
         )
-
-    def _checked_action(self, action: torch.Tensor | None) -> torch.Tensor:
-        key = keys.ACTION
-        expected = (*self.batch_size, self.num_agents)
-        if action is None:
-            raise ValueError(f"step() needs the action {key!r}")
-        if action.shape != expected:
-            raise ValueError(f"{key!r} must have shape {list(expected)}, got {list(action.shape)}")
-        if action.is_floating_point() or action.is_complex() or action.dtype == torch.bool:
-            raise ValueError(f"{key!r} must hold integer bin indices, got dtype {action.dtype}")
-        if ((action < 0) | (action >= self.num_bins)).any():
-            raise ValueError(
-                f"{key!r} must lie in [0, {self.num_bins}), got values in "
-                f"[{int(action.min())}, {int(action.max())}]"
-            )
-        return action.long()

@@ -8,7 +8,8 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import Unbounded
 
-from swarm_rl.envs._base import SwarmEnv, _non_negative, _positive, sample_disc
+from swarm_rl.envs._base import SwarmEnv, sample_disc
+from swarm_rl.envs.checks import non_negative, positive
 from swarm_rl.envs.dynamics import pd_control, repulsion
 from swarm_rl.envs.geometry import is_connected, pairwise_squared_distances, visibility, visible_bins
 from swarm_rl.envs.rewards import assignment_reward
@@ -58,15 +59,15 @@ class ParticleAssignmentEnv(SwarmEnv):
         collision_radius: float = 0.1,
         **kwargs,
     ):
-        self.eps = _positive("eps", eps)
-        self.safety_radius = _positive("safety_radius", safety_radius)
-        self.repulsion_gain = _positive("repulsion_gain", repulsion_gain)
+        self.eps = positive("eps", eps)
+        self.safety_radius = positive("safety_radius", safety_radius)
+        self.repulsion_gain = positive("repulsion_gain", repulsion_gain)
         if not (isinstance(target_offset, (int, float)) and target_offset >= 0):
             raise ValueError(f"target_offset must be a number >= 0, got {target_offset!r}")
         self.target_offset = float(target_offset)
-        self.cover_reward = _non_negative("cover_reward", cover_reward)
-        self.collision_penalty = _non_negative("collision_penalty", collision_penalty)
-        self.collision_radius = _positive("collision_radius", collision_radius)
+        self.cover_reward = non_negative("cover_reward", cover_reward)
+        self.collision_penalty = non_negative("collision_penalty", collision_penalty)
+        self.collision_radius = positive("collision_radius", collision_radius)
         super().__init__(num_agents=num_agents, **kwargs)
 
     def _state_keys(self) -> tuple[str, ...]:

@@ -6,7 +6,8 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import Unbounded
 
-from swarm_rl.envs._base import SwarmEnv, _non_negative, sample_disc
+from swarm_rl.envs._base import SwarmEnv, sample_disc
+from swarm_rl.envs.checks import non_negative
 from swarm_rl.envs.rewards import rendezvous_reward
 from swarm_rl.envs.geometry import is_connected, visible_bins
 from swarm_rl.experts.laws import rendezvous_expert
@@ -41,7 +42,7 @@ class RendezvousEnv(SwarmEnv):
         if not (isinstance(eps, (int, float)) and eps > 0):
             raise ValueError(f"eps must be a positive number, got {eps!r}")
         self.eps = float(eps)
-        self.diameter_shaping = _non_negative("diameter_shaping", diameter_shaping)
+        self.diameter_shaping = non_negative("diameter_shaping", diameter_shaping)
         super().__init__(num_agents=num_agents, **kwargs)
 
     def _extra_specs(self) -> dict:

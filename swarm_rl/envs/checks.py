@@ -1,0 +1,59 @@
+"""Validation of what the environments are given, each error naming the field."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+
+from swarm_rl import keys
+
+
+def positive(name: str, value: float) -> float:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    return float(value)
+
+
+def non_negative(name: str, value: float) -> float:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return float(value)
+
+
+def batch_size(size: int | Sequence[int] | torch.Size) -> torch.Size:
+    size = torch.Size([size] if isinstance(size, int) else size)
+    if len(size) != 1 or size[0] < 1:
+        raise ValueError(f"batch_size must be [B] with B >= 1, got {list(size)}")
+    return size
+
+
+def checked_action(action: torch.Tensor | None, *, shape: tuple[int, ...], num_bins: int) -> torch.Tensor:
+    """``("agents", "action")``: integer bin indices of the given shape, in ``[0, P)``."""
+    key = keys.ACTION
+    if action is None:
+        raise ValueError(f"step() needs the action {key!r}")
+    if action.shape != shape:
+        raise ValueError(f"{key!r} must have shape {list(shape)}, got {list(action.shape)}")
+    if action.is_floating_point() or action.is_complex() or action.dtype == torch.bool:
+        raise ValueError(f"{key!r} must hold integer bin indices, got dtype {action.dtype}")
+    if ((action < 0) | (action >= num_bins)).any():
+        raise ValueError(
+            f"{key!r} must lie in [0, {num_bins}), got values in [{int(action.min())}, {int(action.max())}]"
+        )
+    return action.long()
+
+
+def checked_failures(
+    failure_step: torch.Tensor | None, *, shape: tuple[int, ...], supported: bool, task: str
+) -> torch.Tensor | None:
+    """``("agents", "failure_step")`` when given: [B, K] integer steps, for a task that has failures."""
+    if failure_step is None:
+        return None
+    key = keys.FAILURE_STEP
+    if not supported:
+        raise ValueError(f"{key!r}: agent failures are not defined for the {task} task")
+    if failure_step.shape != shape:
+        raise ValueError(f"{key!r} must have shape {list(shape)}, got {list(failure_step.shape)}")
+    return failure_step
