@@ -1,6 +1,9 @@
 # PPO fine-tuning of the imitation policy on particle assignment (stage=finetune); the network's
 # architecture comes from the init checkpoint. Reward: -1 per step until every target is
-# covered, +1 per newly covered target, -0.1 per pair of agents closer than 0.1.
+# covered and -0.1 per pair of agents closer than 0.1 (cover_reward 0: the reward is the
+# time itself). These settings (lr 3e-5, 50 critic-only batches, 250 batches) made
+# checkpoints/particle_assignment_n25_ppo.pt; lr 1e-4, 20 warm-up batches and +1 per newly
+# covered target made the policy worse (README, "Fine-tuning with PPO").
 # init=none trains the same architecture (the imitation config's) from a random start.
 # Every field is documented in swarm_rl/trainers/config.py.
 task: particle_assignment
@@ -13,7 +16,7 @@ env:
   num_envs: 10
   params:
     step_penalty: 1.0
-    cover_reward: 1.0
+    cover_reward: 0.0
     collision_penalty: 0.1
 model:
   hidden: [128, 128, 128, 128]
@@ -31,11 +34,11 @@ ppo:
   lmbda: 0.95
   entropy_coef: 0.0
   kl_coef: 0.1
-  critic_warmup: 20
+  critic_warmup: 50
   critic_lr: 1.0e-3
 train:
-  iterations: 300
-  lr: 1.0e-4
+  iterations: 250
+  lr: 3.0e-5
 eval:
   interval: 50
   agents: [10]
