@@ -87,6 +87,25 @@ def check_compatible(payload: dict, *, task: str, num_bins: int, obs_dim: int, c
             raise ValueError(f"checkpoint was made for {name}={found[name]!r}, but {name}={value!r} is needed")
 
 
+def check_resumable(state: dict, net: DistributedPolicyNet, *, task: str, num_bins: int, obs_dim: int) -> None:
+    """A ValueError naming every field in which the run's network differs from the checkpoint's."""
+    check_compatible(state, task=task, num_bins=num_bins, obs_dim=obs_dim, comm_size=net.comm_size)
+    differing = {k: (v, state["net"][k]) for k, v in net.config().items() if state["net"][k] != v}
+    if differing:
+        raise ValueError(f"cannot resume: the config's network differs from the checkpoint's "
+                         f"(field: (config, checkpoint)) {differing}")
+
+
+def rng_state(env) -> dict:
+    """The random state a run needs to continue exactly: the env's generator and torch's."""
+    return {"env": env.rng.get_state(), "torch": torch.get_rng_state()}
+
+
+def restore_rng(state: dict, env) -> None:
+    env.rng.set_state(state["rng"]["env"])
+    torch.set_rng_state(state["rng"]["torch"])
+
+
 def build_net(payload: dict) -> DistributedPolicyNet:
     net = DistributedPolicyNet(**payload["net"])
     net.load_state_dict(payload["state_dict"])

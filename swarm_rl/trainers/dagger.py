@@ -34,10 +34,9 @@ from swarm_rl.trainers import checkpoint as ckpt
 from swarm_rl.trainers.config import load_config
 from swarm_rl.trainers.loop import (
     end_of_batch,
-    eval_metrics,
     eval_postfix,
     final_evaluation,
-    log_metrics,
+    log_baselines,
     make_logger,
     policy_evaluator,
 )
@@ -86,16 +85,10 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
                                         batch_size=cfg.buffer.batch_size)
     start = 0
     if state is not None:
-        ckpt.check_compatible(state, task=cfg.task, num_bins=base_env.num_bins,
-                              obs_dim=base_env.observation_dim, comm_size=cfg.comm_size)
-        differing = {k: (v, state["net"][k]) for k, v in net.config().items() if state["net"][k] != v}
-        if differing:
-            raise ValueError(f"cannot resume: the config's network differs from the checkpoint's "
-                             f"(field: (config, checkpoint)) {differing}")
+        ckpt.check_resumable(state, net, task=cfg.task, num_bins=base_env.num_bins, obs_dim=base_env.observation_dim)
         net.load_state_dict(state["state_dict"])
         optimizer.load_state_dict(state["optimizer"])
-        base_env.rng.set_state(state["rng"]["env"])
-        torch.set_rng_state(state["rng"]["torch"])
+        ckpt.restore_rng(state, base_env)
         mixture.beta = state["beta"]
         if buffer is not None and state.get("buffer") is not None:
             buffer.load_state_dict(state["buffer"])
@@ -108,16 +101,14 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
         payload = ckpt.policy_payload(task=cfg.task, net=net, env_params=env_params, config=config)
         payload.update(
             iteration=iteration, metrics=metrics, optimizer=optimizer.state_dict(), beta=mixture.beta,
-            rng={"env": base_env.rng.get_state(), "torch": torch.get_rng_state()},
+            rng=ckpt.rng_state(base_env),
             buffer=buffer.state_dict() if buffer is not None else None,
         )
         ckpt.save_atomic(payload, checkpoint_path)
 
     evaluate_policies = policy_evaluator(cfg, net)
 
-    if cfg.eval.interval:  # the baselines on the same evaluation states, logged once
-        baselines = eval_metrics(evaluate_policies(list(cfg.eval.agents), cfg.eval.trials, list(cfg.eval.baselines)))
-        log_metrics(logger, baselines, start)
+    log_baselines(cfg, evaluate_policies, logger, start)
 
     # ----- training loop -----------------------------------------------------------
     metrics: dict = {}

@@ -35,10 +35,9 @@ from swarm_rl.trainers import checkpoint as ckpt
 from swarm_rl.trainers.dagger import to_segments
 from swarm_rl.trainers.loop import (
     end_of_batch,
-    eval_metrics,
     eval_postfix,
     final_evaluation,
-    log_metrics,
+    log_baselines,
     make_logger,
     policy_evaluator,
 )
@@ -94,15 +93,11 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
                                   {"params": critic.parameters(), "lr": ppo.critic_lr}])
     start = 0
     if state is not None:
-        differing = {k: (v, state["net"][k]) for k, v in net.config().items() if state["net"][k] != v}
-        if state["task"] != cfg.task or differing:
-            raise ValueError(f"cannot resume: the config's network differs from the checkpoint's "
-                             f"(field: (config, checkpoint)) {differing or {'task': (cfg.task, state['task'])}}")
+        ckpt.check_resumable(state, net, task=cfg.task, num_bins=base_env.num_bins, obs_dim=base_env.observation_dim)
         net.load_state_dict(state["state_dict"])
         critic.load_state_dict(state["critic"])
         optimizer.load_state_dict(state["optimizer"])
-        base_env.rng.set_state(state["rng"]["env"])
-        torch.set_rng_state(state["rng"]["torch"])
+        ckpt.restore_rng(state, base_env)
         start = state["iteration"]
     logger = make_logger(cfg, out_dir)
     env_params = {"d_lim": base_env.d_lim, "r_in": base_env.r_in, "num_sectors": base_env.num_sectors}
@@ -112,14 +107,12 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
         payload = ckpt.policy_payload(task=cfg.task, net=net, env_params=env_params, config=config)
         payload.update(iteration=iteration, metrics=metrics, optimizer=optimizer.state_dict(),
                        critic=critic.state_dict(),
-                       rng={"env": base_env.rng.get_state(), "torch": torch.get_rng_state()})
+                       rng=ckpt.rng_state(base_env))
         ckpt.save_atomic(payload, checkpoint_path)
 
     evaluate_policies = policy_evaluator(cfg, net)
 
-    if cfg.eval.interval and cfg.eval.baselines:  # the baselines on the same evaluation states, logged once
-        log_metrics(logger, eval_metrics(evaluate_policies(list(cfg.eval.agents), cfg.eval.trials,
-                                                     list(cfg.eval.baselines))), start)
+    log_baselines(cfg, evaluate_policies, logger, start)
 
     # ----- training loop -----------------------------------------------------------
     history: list[dict] = []

@@ -64,6 +64,13 @@ def eval_metrics(rows: list[dict]) -> dict:
     return out
 
 
+def log_baselines(cfg: DictConfig, evaluate_policies: Callable, logger, step: int) -> None:
+    """The baselines on the run's evaluation states, logged once at the start."""
+    if cfg.eval.interval and cfg.eval.baselines:
+        rows = evaluate_policies(list(cfg.eval.agents), cfg.eval.trials, list(cfg.eval.baselines))
+        log_metrics(logger, eval_metrics(rows), step)
+
+
 def end_of_batch(
     cfg: DictConfig,
     done: int,
