@@ -17,7 +17,6 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import json
-import pickle
 import warnings
 from pathlib import Path
 
@@ -58,13 +57,7 @@ def metadata_path(program: str | Path) -> Path:
 
 def load_policy(path: str | Path) -> dict:
     """A checkpoint or policy file as a payload, with a ValueError naming what is wrong."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"checkpoint {str(path)!r} does not exist")
-    try:
-        payload = ckpt.load(path)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, UnicodeDecodeError, AttributeError):
-        raise ValueError(f"{str(path)!r} is not a swarm-rl checkpoint (torch.load cannot read it)") from None
+    payload = ckpt.load(path)  # names a missing or unreadable file
     missing = [name for name in ("task", "net", "state_dict", "env_params") if name not in payload]
     if missing:
         raise ValueError(f"{str(path)!r} holds no learned policy (missing {', '.join(missing)})")

@@ -8,6 +8,7 @@ needs. Either loads with :func:`load_learned_policy`.
 from __future__ import annotations
 
 import os
+import pickle
 import platform
 import tempfile
 from importlib.metadata import PackageNotFoundError, version
@@ -51,7 +52,10 @@ def load(path: str | Path) -> dict:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"checkpoint {str(path)!r} does not exist")
-    payload = torch.load(path, map_location="cpu", weights_only=False)
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=False)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, UnicodeDecodeError, AttributeError):
+        raise ValueError(f"{str(path)!r} is not a swarm-rl checkpoint (torch.load cannot read it)") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise ValueError(f"{str(path)!r} is not a swarm-rl checkpoint")
     return payload
