@@ -8,6 +8,7 @@ from torchrl.envs.utils import check_env_specs
 
 from swarm_rl import keys
 from swarm_rl.envs import ParticleAssignmentEnv, RendezvousEnv, make_env
+from swarm_rl.envs._base import sample_disc, sample_patch
 from swarm_rl.envs.geometry import is_connected, pairwise_squared_distances, visibility
 from swarm_rl.evaluation import run_episodes
 from swarm_rl.experts import make_policy
@@ -152,6 +153,41 @@ def test_initial_density_is_the_same_for_every_k():
     assert max(densities) == pytest.approx(min(densities))
 
 
+def test_patch_is_a_connected_subset_of_the_pool_grown_through_visibility():
+    gen = torch.Generator().manual_seed(0)
+    pool = sample_disc((64, 40), 2.0, gen, "cpu")
+    patch = sample_patch(pool, 7, 1.0, gen)
+    assert patch.shape == (64, 7, 2)
+    assert torch.allclose(patch.mean(-2), torch.zeros(64, 2), atol=1e-6)
+    visible = visibility(pairwise_squared_distances(patch), 1.0, exclude_self=True)
+    pool_connected = is_connected(visibility(pairwise_squared_distances(pool), 1.0, exclude_self=True))
+    assert pool_connected.sum() > 32
+    assert is_connected(visible)[pool_connected].all()
+    for b in range(8):  # the patch is 7 distinct pool points, translated
+        shape = patch[b] - patch[b, :1]
+        matches = [pairwise_squared_distances(shape + pool[b, c], pool[b]).amin(-1).amax() < 1e-10
+                   for c in range(40)]
+        assert any(matches)
+        assert torch.pdist(patch[b]).min() > 0
+    with pytest.raises(ValueError, match="patch size"):
+        sample_patch(pool, 41, 1.0, gen)
+
+
+def test_patch_starts_are_connected_k_agent_swarms_denser_than_their_pool_disc():
+    env = RendezvousEnv(num_agents=10, batch_size=[200], seed=0, patch_of=100)
+    td = env.reset()
+    assert td[keys.POSITIONS].shape == (200, 10, 2)
+    assert is_connected(td[keys.ADJACENCY]).all()
+    assert (td[keys.DIAMETER] > env.eps).all()
+    # a patch of the 100-agent swarm is wider than the 10-agent disc but far narrower than the pool
+    uniform = RendezvousEnv(num_agents=10, batch_size=[200], seed=0).reset()
+    assert td[keys.DIAMETER].mean() > uniform[keys.DIAMETER].mean()
+    assert td[keys.DIAMETER].max() < 2 * RendezvousEnv(num_agents=100, seed=0).swarm_radius
+    # same seed, same starts; and the env still resets deterministically row by row
+    again = RendezvousEnv(num_agents=10, batch_size=[200], seed=0, patch_of=100).reset()
+    assert torch.equal(td[keys.POSITIONS], again[keys.POSITIONS])
+
+
 @pytest.mark.parametrize("cls", ENVS)
 @pytest.mark.parametrize("layout", ["collapsed", "coincident_pairs"])
 def test_outputs_are_finite_for_coincident_and_collapsed_swarms(cls, layout):
@@ -239,6 +275,9 @@ def test_expert_labels_match_the_centralized_policy():
         ({"horizon": 0}, "horizon"),
         ({"num_sectors": 0}, "num_sectors"),
         ({"eps": -0.1}, "eps"),
+        ({"patch_of": 5}, "patch_of"),
+        ({"patch_of": 3}, "patch_of"),
+        ({"patch_of": 20.0}, "patch_of"),
     ],
 )
 def test_bad_parameters_raise_value_error_naming_the_field(kwargs, field):

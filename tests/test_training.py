@@ -85,10 +85,25 @@ def test_resume_refuses_another_message_size(tmp_path):
 @pytest.mark.parametrize(("override", "field"), [
     ("train.lr=abc", "train.lr"), ("bogus=1", "bogus"), ("model.aggregate=max", "model.aggregate"),
     ("collector.steps_per_batch=10", "collector.steps_per_batch"), ("task=flocking", "task"),
+    ("env.patch_of=10", "env.patch_of"), ("env.patch_of=-1", "env.patch_of"),
 ])
 def test_bad_config_is_a_clear_error(override, field, capsys):
     assert cli(["train", override]) == 2
     assert field in capsys.readouterr().err
+
+
+def test_patch_starts_are_rendezvous_only():
+    with pytest.raises(ValueError, match="env.patch_of"):
+        load_config(["task=particle_assignment", "env.patch_of=50"])
+
+
+def test_patch_starts_change_training_but_not_the_evaluation_states(tmp_path):
+    disc = train(_config(tmp_path / "disc", "train.iterations=2", "env.patch_of=0"), progress=False)
+    patch = train(_config(tmp_path / "patch", "train.iterations=2", "env.patch_of=30"), progress=False)
+    assert load_config([]).env.patch_of == 100  # the rendezvous default
+    assert disc["history"][0]["train/loss"] != patch["history"][0]["train/loss"]
+    expert = [[r for r in run["rows"] if r["policy"] == "centralized"] for run in (disc, patch)]
+    assert expert[0] == expert[1]  # the final table's baselines ran from the same disc starts
 
 
 def test_yaml_floats_in_exponent_form_are_floats():

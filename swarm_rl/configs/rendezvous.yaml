@@ -2,6 +2,11 @@
 # the inflow is the concatenation of the per-bin means (aggregate: concat), which measured
 # better than the paper's sum at K = 50 and 100 (README); aggregate: sum is the paper's.
 # DAgger aggregation (buffer) also measured better than learning from the latest batch only.
+# Training still runs K = 10 swarms, but each starts as a random connected patch of a
+# 100-agent swarm (env.patch_of: 100, same density) instead of a 10-agent disc: the
+# policy then meets, at K = 10, the shapes that parts of a large swarm have, which measured
+# 96-98% at K = 100 against 38-78% for disc starts (README). patch_of: 0 gives the disc;
+# evaluation always starts from the disc.
 # Every field is documented in swarm_rl/trainers/config.py.
 task: rendezvous
 seed: 0
@@ -9,6 +14,7 @@ comm_size: 25
 env:
   num_agents: 10
   num_envs: 10
+  patch_of: 100
 model:
   hidden: [32, 32]
   aggregate: concat

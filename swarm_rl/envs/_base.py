@@ -26,7 +26,7 @@ from torchrl.envs import EnvBase
 from swarm_rl import keys
 from swarm_rl.envs import checks, rewards
 from swarm_rl.envs.dynamics import clip_norm, double_integrator, pd_control
-from swarm_rl.envs.geometry import action_centres, num_bins
+from swarm_rl.envs.geometry import action_centres, num_bins, pairwise_squared_distances, visibility
 
 
 def sample_disc(shape: Sequence[int], radius: float, generator: torch.Generator, device) -> torch.Tensor:
@@ -34,6 +34,37 @@ def sample_disc(shape: Sequence[int], radius: float, generator: torch.Generator,
     r = radius * torch.rand(*shape, generator=generator, device=device).sqrt()
     theta = 2 * math.pi * torch.rand(*shape, generator=generator, device=device)
     return torch.stack([r * theta.cos(), r * theta.sin()], dim=-1)
+
+
+def sample_patch(
+    pool: torch.Tensor, size: int, d_lim: float, generator: torch.Generator
+) -> torch.Tensor:
+    """A random connected patch of ``size`` points out of each swarm of ``pool``.
+
+    Grown from a random point by adding, one at a time, a point seen (within ``d_lim``)
+    from the patch, chosen with probability proportional to the number of patch points
+    that see it; where the pool has no such point left a random one is taken (the patch
+    is then disconnected, which a start check rejects).
+
+    pool [n, M, 2] -> [n, size, 2], centred at the origin.
+    """
+    n, m, _ = pool.shape
+    if not 1 <= size <= m:
+        raise ValueError(f"the patch size must lie in [1, {m}], got {size}")
+    sees = visibility(pairwise_squared_distances(pool), d_lim, exclude_self=True)  # [n, M, M]
+    chosen = torch.zeros(n, m, dtype=torch.bool, device=pool.device)
+    rows = torch.arange(n, device=pool.device)
+    order = [torch.randint(m, (n,), generator=generator, device=pool.device)]
+    chosen[rows, order[0]] = True
+    for _ in range(size - 1):
+        weight = (sees & chosen.unsqueeze(-1)).sum(-2).float().masked_fill(chosen, 0.0)  # [n, M]
+        stranded = weight.sum(-1) == 0
+        weight[stranded] = (~chosen[stranded]).float()
+        pick = torch.multinomial(weight, 1, generator=generator).squeeze(-1)
+        chosen[rows, pick] = True
+        order.append(pick)
+    patch = pool[rows.unsqueeze(-1), torch.stack(order, -1)]  # [n, size, 2]
+    return patch - patch.mean(-2, keepdim=True)
 
 
 class SwarmEnv(EnvBase):

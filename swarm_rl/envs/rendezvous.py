@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 from tensordict import TensorDict
 from torchrl.data import Unbounded
 
-from swarm_rl.envs._base import SwarmEnv, sample_disc
+from swarm_rl.envs._base import SwarmEnv, sample_disc, sample_patch
 from swarm_rl.envs.checks import non_negative
 from swarm_rl.envs.rewards import rendezvous_reward
 from swarm_rl.envs.geometry import is_connected, visible_bins
@@ -30,6 +32,9 @@ class RendezvousEnv(SwarmEnv):
 
     Keyword Args:
         eps: rendezvous tolerance on the diameter (default 0.7).
+        patch_of: ``0`` (default) starts the swarm uniform in its disc; ``M > K`` starts it
+            as a random connected patch of a swarm of ``M`` agents drawn uniform in that
+            swarm's disc (same density): ``K`` agents placed as part of a larger swarm.
         diameter_shaping: weight of the diameter decrease in the reward (default 0).
         **kwargs: see :class:`~swarm_rl.envs._base.SwarmEnv`.
     """
@@ -38,10 +43,14 @@ class RendezvousEnv(SwarmEnv):
     min_agents = 2
     supports_failures = True  # failed agents leave the diameter and the SEC
 
-    def __init__(self, *, num_agents: int, eps: float = 0.7, diameter_shaping: float = 0.0, **kwargs):
+    def __init__(self, *, num_agents: int, eps: float = 0.7, diameter_shaping: float = 0.0,
+                 patch_of: int = 0, **kwargs):
         if not (isinstance(eps, (int, float)) and eps > 0):
             raise ValueError(f"eps must be a positive number, got {eps!r}")
+        if not (isinstance(patch_of, int) and (patch_of == 0 or patch_of > num_agents)):
+            raise ValueError(f"patch_of must be 0 or an integer > num_agents ({num_agents}), got {patch_of!r}")
         self.eps = float(eps)
+        self.patch_of = patch_of
         self.diameter_shaping = non_negative("diameter_shaping", diameter_shaping)
         super().__init__(num_agents=num_agents, **kwargs)
 
@@ -50,7 +59,12 @@ class RendezvousEnv(SwarmEnv):
 
     def _sample_states(self, n: int) -> TensorDict:
         k = self.num_agents
-        positions = sample_disc((n, k), self.swarm_radius, self.rng, self.device)
+        if self.patch_of:
+            radius = self.disc_radius * math.sqrt(self.patch_of / 10)
+            pool = sample_disc((n, self.patch_of), radius, self.rng, self.device)
+            positions = sample_patch(pool, k, self.d_lim, self.rng)
+        else:
+            positions = sample_disc((n, k), self.swarm_radius, self.rng, self.device)
         return TensorDict(
             {"positions": positions, "velocities": torch.zeros_like(positions)},
             batch_size=[n],

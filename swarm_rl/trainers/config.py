@@ -25,6 +25,10 @@ class EnvSection:
     num_agents: int = 10  # K during training
     num_envs: int = 10  # swarms simulated in parallel (the paper's n_batch)
     params: dict = field(default_factory=dict)  # further task parameters, e.g. {horizon: 300}
+    # training starts (rendezvous only): 0 = uniform in the K-agent disc; M > num_agents =
+    # random connected patches of an M-agent swarm at the same density. Evaluation always
+    # starts from the disc.
+    patch_of: int = 0
 
 
 @dataclass
@@ -123,6 +127,9 @@ def _check(cfg: DictConfig) -> None:
     need(cfg.comm_size >= 0, "comm_size", "must be >= 0")
     need(cfg.env.num_agents >= 1, "env.num_agents", "must be >= 1")
     need(cfg.env.num_envs >= 1, "env.num_envs", "must be >= 1")
+    need(cfg.env.patch_of == 0 or cfg.env.patch_of > cfg.env.num_agents, "env.patch_of",
+         f"must be 0 or greater than env.num_agents ({cfg.env.num_agents})")
+    need(cfg.env.patch_of == 0 or cfg.task == "rendezvous", "env.patch_of", "must be 0 unless task=rendezvous")
     need(cfg.model.aggregate in ("sum", "concat"), "model.aggregate", "must be 'sum' or 'concat'")
     need(cfg.model.input_norm in ("normalized", "raw"), "model.input_norm", "must be 'normalized' or 'raw'")
     need(len(cfg.model.hidden) >= 1 and all(isinstance(h, int) and h >= 1 for h in cfg.model.hidden),
@@ -181,3 +188,8 @@ def load_config(overrides: list[str] | None = None, *, base: dict | None = None)
         raise ValueError(f"invalid config field {field_name}: {message}") from None
     _check(cfg)
     return cfg
+
+
+def training_starts(cfg: DictConfig) -> dict:
+    """Environment arguments of the training starts (``env.patch_of``); none for the disc."""
+    return {"patch_of": cfg.env.patch_of} if cfg.env.patch_of else {}
