@@ -173,7 +173,15 @@ def test_patch_is_a_connected_subset_of_the_pool_grown_through_visibility():
         sample_patch(pool, 41, 1.0, gen)
 
 
-def test_patch_starts_are_connected_k_agent_swarms_denser_than_their_pool_disc():
+def test_a_patch_larger_than_its_component_takes_other_points_and_is_rejected_as_a_start():
+    near = torch.tensor([[0.0, 0.0], [0.5, 0.0], [0.0, 0.5]])
+    pool = torch.cat([near, near + 10.0]).expand(16, 6, 2).contiguous()  # two 3-point islands
+    patch = sample_patch(pool, 5, 1.0, torch.Generator().manual_seed(0))
+    assert patch.shape == (16, 5, 2)
+    assert not is_connected(visibility(pairwise_squared_distances(patch), 1.0, exclude_self=True)).any()
+
+
+def test_patch_starts_are_connected_swarms_wider_than_the_k_agent_disc():
     env = RendezvousEnv(num_agents=10, batch_size=[200], seed=0, patch_of=100)
     td = env.reset()
     assert td[keys.POSITIONS].shape == (200, 10, 2)
