@@ -51,18 +51,21 @@ def sample_patch(
     n, m, _ = pool.shape
     if not 1 <= size <= m:
         raise ValueError(f"the patch size must lie in [1, {m}], got {size}")
-    sees = visibility(pairwise_squared_distances(pool), d_lim, exclude_self=True)  # [n, M, M]
-    chosen = torch.zeros(n, m, dtype=torch.bool, device=pool.device)
+    sees = visibility(pairwise_squared_distances(pool), d_lim, exclude_self=True).float()  # [n, M, M]
     rows = torch.arange(n, device=pool.device)
-    order = [torch.randint(m, (n,), generator=generator, device=pool.device)]
-    chosen[rows, order[0]] = True
+    pick = torch.randint(m, (n,), generator=generator, device=pool.device)
+    chosen = torch.zeros(n, m, dtype=torch.bool, device=pool.device)
+    seen_by = torch.zeros(n, m, device=pool.device)  # patch points that see each pool point
+    order = []
     for _ in range(size - 1):
-        weight = (sees & chosen.unsqueeze(-1)).sum(-2).float().masked_fill(chosen, 0.0)  # [n, M]
+        chosen[rows, pick] = True
+        seen_by += sees[rows, pick]
+        order.append(pick)
+        weight = seen_by.masked_fill(chosen, 0.0)  # [n, M]
         stranded = weight.sum(-1) == 0
         weight[stranded] = (~chosen[stranded]).float()
         pick = torch.multinomial(weight, 1, generator=generator).squeeze(-1)
-        chosen[rows, pick] = True
-        order.append(pick)
+    order.append(pick)
     patch = pool[rows.unsqueeze(-1), torch.stack(order, -1)]  # [n, size, 2]
     return patch - patch.mean(-2, keepdim=True)
 
@@ -154,7 +157,11 @@ class SwarmEnv(EnvBase):
     @property
     def swarm_radius(self) -> float:
         """Radius of the disc the initial swarm is drawn from."""
-        return self.disc_radius * math.sqrt(self.num_agents / 10)
+        return self.disc_radius_for(self.num_agents)
+
+    def disc_radius_for(self, num_agents: int) -> float:
+        """Radius of the disc that holds ``num_agents`` at the starts' density."""
+        return self.disc_radius * math.sqrt(num_agents / 10)
 
     def _state_keys(self) -> tuple[str, ...]:
         return ("positions", "velocities")

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import torch
 from tensordict import TensorDict
 from torchrl.data import Unbounded
@@ -60,8 +58,7 @@ class RendezvousEnv(SwarmEnv):
     def _sample_states(self, n: int) -> TensorDict:
         k = self.num_agents
         if self.patch_of:
-            radius = self.disc_radius * math.sqrt(self.patch_of / 10)
-            pool = sample_disc((n, self.patch_of), radius, self.rng, self.device)
+            pool = sample_disc((n, self.patch_of), self.disc_radius_for(self.patch_of), self.rng, self.device)
             positions = sample_patch(pool, k, self.d_lim, self.rng)
         else:
             positions = sample_disc((n, k), self.swarm_radius, self.rng, self.device)
