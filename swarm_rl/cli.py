@@ -9,6 +9,8 @@ from pathlib import Path
 
 import torch
 
+from swarm_rl import numerics
+
 DEFAULT_POLICIES = {"rendezvous": "centralized,circumcenter,averaging", "particle_assignment": "centralized"}
 DEFAULT_AGENTS = {"rendezvous": "10,20,50,100", "particle_assignment": "2,5,10,20"}
 
@@ -164,6 +166,7 @@ def _reproduce(args) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    numerics.pin()  # before torch's first kernel (swarm_rl/numerics.py)
     args = build_parser().parse_args(argv)
     args.argv = argv
     if getattr(args, "threads", 1) < 1:

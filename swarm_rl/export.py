@@ -55,15 +55,6 @@ def metadata_path(program: str | Path) -> Path:
     return Path(f"{program}.json")
 
 
-def load_policy(path: str | Path) -> dict:
-    """A checkpoint or policy file as a payload, with a ValueError naming what is wrong."""
-    payload = ckpt.load(path)  # names a missing or unreadable file
-    missing = [name for name in ("task", "net", "state_dict", "env_params") if name not in payload]
-    if missing:
-        raise ValueError(f"{str(path)!r} holds no learned policy (missing {', '.join(missing)})")
-    return payload
-
-
 def program_format(out: str | Path, format: str | None) -> str:
     """The export format, from ``format`` or else from the suffix of ``out``; a ValueError
     names a suffix that does not fit."""
@@ -129,7 +120,7 @@ def export_agent(checkpoint: str | Path, out: str | Path, *, format: str | None 
     the one of ``out``'s suffix."""
     out = Path(out)
     format = program_format(out, format)
-    payload = load_policy(checkpoint)
+    payload = ckpt.load(checkpoint, require=ckpt.POLICY_FIELDS)
     net = ckpt.build_net(payload).requires_grad_(False)
     agent = AgentNet(net).eval()
     example = (torch.zeros(net.obs_dim), torch.zeros(*net.inflow_shape))

@@ -63,12 +63,14 @@ def test_checkpoint_round_trip_and_mismatch_errors(tmp_path):
         load_learned_policy(tmp_path / "other.pt", env)
 
 
-def test_resume_after_kill_matches_an_uninterrupted_run(tmp_path, train_until_killed):
+@pytest.mark.parametrize("buffer", [[], ["buffer.capacity=20"]], ids=["filling-buffer", "wrapping-buffer"])
+def test_resume_after_kill_matches_an_uninterrupted_run(tmp_path, train_until_killed, buffer):
     iterations = 14
-    straight = train(_config(tmp_path / "straight", f"train.iterations={iterations}"), progress=False)["net"]
+    straight = train(_config(tmp_path / "straight", f"train.iterations={iterations}", *buffer), progress=False)["net"]
 
     killed = tmp_path / "killed"
-    args = [*TINY, f"logger.out_dir={killed}", f"train.iterations={iterations}", "logger.checkpoint_interval=1"]
+    args = [*TINY, *buffer, f"logger.out_dir={killed}", f"train.iterations={iterations}",
+            "logger.checkpoint_interval=1"]
     stopped_at = train_until_killed(args, killed, iterations=iterations)
 
     resumed = train(load_config(args), resume=True, progress=False)

@@ -12,9 +12,9 @@ def load_learned_policy(path: str | Path, env, *, comm_size: int | None = None, 
     observation or (when given) message-size mismatch. ``channel``: a
     :class:`~swarm_rl.modules.MessageChannel` with faults (default: perfect)."""
     from swarm_rl.modules.policy import make_actor
-    from swarm_rl.trainers.checkpoint import build_net, check_compatible, load
+    from swarm_rl.trainers.checkpoint import POLICY_FIELDS, build_net, check_compatible, load
 
-    payload = load(path)
+    payload = load(path, require=POLICY_FIELDS)
     check_compatible(payload, task=env.task, num_bins=env.num_bins, obs_dim=env.observation_dim,
                      comm_size=comm_size)
     return make_actor(build_net(payload), channel=channel)

@@ -120,8 +120,8 @@ def make_vmas_rendezvous(
 def vmas_policy(checkpoint: str | Path, *, num_sectors: int = 8):
     """The checkpoint's rendezvous policy, reading the bins that ``make_vmas_rendezvous``
     writes (with the same ``num_sectors``; a mismatch is a clear error)."""
-    from swarm_rl.trainers.checkpoint import build_net, check_compatible, load
+    from swarm_rl.trainers.checkpoint import POLICY_FIELDS, build_net, check_compatible, load
 
-    payload = load(checkpoint)
+    payload = load(checkpoint, require=POLICY_FIELDS)
     check_compatible(payload, task="rendezvous", num_bins=1 + num_sectors, obs_dim=1 + num_sectors)
     return make_actor(build_net(payload), observation_key=BIN_COUNTS)

@@ -18,7 +18,7 @@ from swarm_rl.reproduce.comm_sweep import QUICK as SWEEP_QUICK
 from swarm_rl.reproduce.comm_sweep import member
 from swarm_rl.reproduce.common import Settings, checkpoint_info
 from swarm_rl.reproduce.figures import save
-from swarm_rl.trainers.checkpoint import build_net, load
+from swarm_rl.trainers.checkpoint import POLICY_FIELDS, build_net, load
 
 NAME = "comm_analysis"
 TITLE = "Communication analysis of the n = 2 policy"
@@ -87,7 +87,7 @@ def run(out_dir: Path, settings: Settings) -> dict:
     results, figures, infos = [], [], []
     for seed in sweep["seeds"]:
         path = member(out_dir, settings, n=2, seed=seed, iterations=sweep["iterations"])
-        payload = load(path)
+        payload = load(path, require=POLICY_FIELDS)
         net = build_net(payload)
         infos.append(checkpoint_info(path))
         for first in range(1, 1 + (net.num_bins - 1) // 2):

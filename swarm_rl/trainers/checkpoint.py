@@ -1,24 +1,40 @@
-"""Checkpoints: written atomically, carrying the config and the library versions.
+"""Checkpoints: written atomically, read without running anything, bounded in size.
 
 A training checkpoint holds everything needed to resume exactly (network, optimizer, RNG
-states, replay buffer, iteration); a policy file (``export_policy``) only what acting
-needs. Either loads with :func:`load_learned_policy`.
+states, the packed replay buffer of :mod:`swarm_rl.trainers.replay`, iteration); a policy
+file (``export_policy``) only what acting needs. Both are ``torch.save`` files of plain
+containers (dict, list, str, int, float, bool, None) and tensors, so :func:`load` reads
+them with ``torch.load(weights_only=True)``: a file whose pickle asks for anything else (a
+function to call, a class to build) is refused before any of it runs. Every problem with a
+file (missing, truncated, not a checkpoint, from a newer swarm-rl, a field of the wrong
+type) is a one-line ``ValueError`` naming the file.
 """
 
 from __future__ import annotations
 
 import os
-import pickle
 import platform
+import re
 import tempfile
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 import torch
 
+from swarm_rl import numerics
 from swarm_rl.modules.policy import DistributedPolicyNet
 
-FORMAT = "swarm-rl/1"
+FORMAT = "swarm-rl/2"  # 2: the replay buffer is packed (replay.py); 1: every step's messages
+READABLE = ("swarm-rl/1", FORMAT)  # policy files of format 1 load unchanged
+POLICY_FIELDS = ("task", "net", "env_params", "state_dict")
+
+_dict, _optional_dict = (dict,), (dict, type(None))
+FIELD_TYPES = {  # the type of every field a checkpoint may hold
+    "format": (str,), "task": (str,), "net": _dict, "env_params": _dict, "state_dict": _dict,
+    "config": _optional_dict, "versions": _dict, "numerics": _dict, "iteration": (int,),
+    "metrics": _dict, "optimizer": _dict, "beta": (float, int), "rng": _dict, "buffer": _optional_dict,
+    "critic": _dict,
+}
 
 
 def library_versions() -> dict[str, str]:
@@ -48,16 +64,48 @@ def save_atomic(payload: dict, path: str | Path) -> Path:
     return path
 
 
-def load(path: str | Path) -> dict:
+def _unreadable(error: Exception) -> str:
+    """Why ``torch.load(weights_only=True)`` refused a file, in one line."""
+    text = str(error)
+    asked = re.search(r"GLOBAL ([\w.]+)", text)
+    if asked:
+        return f"its pickle asks for {asked.group(1)}, which no checkpoint holds (refused; nothing of it ran)"
+    first = next((line.strip() for line in text.splitlines() if line.strip()), "")
+    return f"torch.load cannot read it ({type(error).__name__}: {first[:120]}); truncated, or not a torch file"
+
+
+def load(path: str | Path, *, require: tuple[str, ...] = ()) -> dict:
+    """The checkpoint in ``path`` (loaded on the CPU), checked field by field.
+
+    ``require``: fields that must be present (``POLICY_FIELDS`` for a policy).
+    """
     path = Path(path)
+    name = repr(str(path))
     if not path.is_file():
-        raise ValueError(f"checkpoint {str(path)!r} does not exist")
+        raise ValueError(f"checkpoint {name} does not exist")
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, UnicodeDecodeError, AttributeError):
-        raise ValueError(f"{str(path)!r} is not a swarm-rl checkpoint (torch.load cannot read it)") from None
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise ValueError(f"{str(path)!r} is not a swarm-rl checkpoint")
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # noqa: BLE001 - torch raises many types for a bad file; all mean the same
+        raise ValueError(f"{name} is not a swarm-rl checkpoint: {_unreadable(error)}") from None
+    if not isinstance(payload, dict) or not isinstance(payload.get("format"), str) \
+            or not payload["format"].startswith("swarm-rl/"):
+        raise ValueError(f"{name} is not a swarm-rl checkpoint (no 'format' field naming swarm-rl)")
+    if payload["format"] not in READABLE:
+        raise ValueError(f"{name} has format {payload['format']!r}, written by a newer swarm-rl; this one "
+                         f"reads {', '.join(READABLE)}: upgrade swarm-rl to use it")
+    for field, value in payload.items():
+        types = FIELD_TYPES.get(field)
+        if types is not None and not isinstance(value, types):
+            raise ValueError(f"{name}: field {field!r} must be {' or '.join(t.__name__ for t in types)}, "
+                             f"got {type(value).__name__}")
+    state_dict = payload.get("state_dict", {})
+    bad = next((k for k, v in state_dict.items() if not (isinstance(k, str) and isinstance(v, torch.Tensor))), None)
+    if bad is not None:
+        raise ValueError(f"{name}: field 'state_dict' must map parameter names to tensors, "
+                         f"got {type(state_dict[bad]).__name__} for {bad!r}")
+    missing = [field for field in require if field not in payload]
+    if missing:
+        raise ValueError(f"{name} holds no learned policy (missing {', '.join(missing)})")
     return payload
 
 
@@ -70,12 +118,14 @@ def policy_payload(*, task: str, net: DistributedPolicyNet, env_params: dict, co
         "state_dict": {k: v.detach().clone() for k, v in net.state_dict().items()},
         "config": config,
         "versions": library_versions(),
+        "numerics": numerics.describe(),
     }
 
 
 def export_policy(checkpoint: dict, path: str | Path) -> Path:
     """A small policy file (no optimizer, buffer or RNG state) from a training checkpoint."""
-    keep = ("format", "task", "net", "env_params", "state_dict", "config", "versions", "iteration", "metrics")
+    keep = ("format", "task", "net", "env_params", "state_dict", "config", "versions", "numerics", "iteration",
+            "metrics")
     return save_atomic({k: checkpoint[k] for k in keep if k in checkpoint}, path)
 
 
@@ -85,14 +135,18 @@ def check_compatible(payload: dict, *, task: str, num_bins: int, obs_dim: int, c
     expected = {"task": task, "num_bins": num_bins, "obs_dim": obs_dim}
     if comm_size is not None:
         expected["comm_size"] = comm_size
-    found = {"task": payload["task"], **{k: net[k] for k in expected if k != "task"}}
+    found = {"task": payload["task"], **{k: net.get(k) for k in expected if k != "task"}}
     for name, value in expected.items():
         if found[name] != value:
             raise ValueError(f"checkpoint was made for {name}={found[name]!r}, but {name}={value!r} is needed")
 
 
 def check_resumable(state: dict, net: DistributedPolicyNet, *, task: str, num_bins: int, obs_dim: int) -> None:
-    """A ValueError naming every field in which the run's network differs from the checkpoint's."""
+    """A ValueError naming every field in which the run's network differs from the checkpoint's
+    (or a training checkpoint of an older format, whose buffer this version cannot read)."""
+    if state["format"] != FORMAT:
+        raise ValueError(f"cannot resume a {state['format']} training checkpoint (its replay buffer predates "
+                         f"{FORMAT}); its policy still loads, but the run must start anew")
     check_compatible(state, task=task, num_bins=num_bins, obs_dim=obs_dim, comm_size=net.comm_size)
     differing = {k: (v, state["net"][k]) for k, v in net.config().items() if state["net"][k] != v}
     if differing:
@@ -111,6 +165,15 @@ def restore_rng(state: dict, env) -> None:
 
 
 def build_net(payload: dict) -> DistributedPolicyNet:
-    net = DistributedPolicyNet(**payload["net"])
-    net.load_state_dict(payload["state_dict"])
+    """The policy network of a checkpoint; a ValueError when ``net`` and ``state_dict`` do not
+    describe one network."""
+    try:
+        net = DistributedPolicyNet(**payload["net"])
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"checkpoint field 'net' does not describe a network: {error}") from None
+    try:
+        net.load_state_dict(payload["state_dict"])
+    except RuntimeError as error:
+        detail = " ".join(line.strip() for line in str(error).splitlines()[1:3])
+        raise ValueError(f"checkpoint fields 'net' and 'state_dict' disagree: {detail}") from None
     return net.eval()

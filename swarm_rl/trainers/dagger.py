@@ -5,10 +5,11 @@ instead), every step is labelled by the expert, each collector batch is cut into
 ``l``-step segments, and Adam minimises the unrolled cross-entropy (``ImitationLoss``).
 Without aggregation (``buffer.capacity = 0``, the paper's setting) the batch's segments are
 used in time order, one update per ``l`` steps of the 10 parallel swarms; with aggregation
-they join a capped replay buffer that updates sample from.
+they join a capped replay buffer that updates sample from (packed: only the first step's
+inflow, at half precision, and narrow integers; ``replay.py``).
 
 Every batch starts from fresh resets, so a checkpoint at a batch boundary (network,
-optimizer, RNG states, buffer) resumes a killed run exactly.
+optimizer, RNG states, packed buffer) resumes a killed run exactly.
 """
 
 from __future__ import annotations
@@ -21,7 +22,6 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 from tqdm.auto import tqdm
 
@@ -32,6 +32,7 @@ from swarm_rl.modules.policy import DistributedPolicyNet, make_actor, make_prime
 from swarm_rl.objectives import ImitationLoss
 from swarm_rl.trainers import checkpoint as ckpt
 from swarm_rl.trainers.config import load_config, training_starts
+from swarm_rl.trainers.replay import PackedReplayBuffer
 from swarm_rl.trainers.loop import (
     end_of_batch,
     eval_postfix,
@@ -81,8 +82,8 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.train.lr)
     buffer = None
     if cfg.buffer.capacity:
-        buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(cfg.buffer.capacity),
-                                        batch_size=cfg.buffer.batch_size)
+        buffer = PackedReplayBuffer(capacity=cfg.buffer.capacity, batch_size=cfg.buffer.batch_size,
+                                    num_agents=cfg.env.num_agents, num_bins=base_env.num_bins)
     start = 0
     if state is not None:
         ckpt.check_resumable(state, net, task=cfg.task, num_bins=base_env.num_bins, obs_dim=base_env.observation_dim)

@@ -55,7 +55,7 @@ def build_networks(cfg: DictConfig, env) -> tuple[DistributedPolicyNet, Distribu
         net = DistributedPolicyNet(obs_dim=env.observation_dim, num_bins=env.num_bins,
                                    comm_size=cfg.comm_size, **cfg.model)
         return net, None
-    payload = ckpt.load(cfg.init)
+    payload = ckpt.load(cfg.init, require=ckpt.POLICY_FIELDS)
     ckpt.check_compatible(payload, task=cfg.task, num_bins=env.num_bins, obs_dim=env.observation_dim)
     net = ckpt.build_net(payload).train()
     with open_dict(cfg):
