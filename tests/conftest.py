@@ -1,5 +1,10 @@
 import pytest
-import torch
+
+from swarm_rl import numerics
+
+numerics.pin()  # before torch's first kernel: the tests compute as the CLI's subprocesses do
+
+import torch  # noqa: E402
 
 
 @pytest.fixture(autouse=True)

@@ -20,6 +20,16 @@ def test_failures_count_against_convergence_and_are_excluded_from_time():
     assert math.isnan(summarize(torch.tensor([math.nan, math.nan]))["mean_time"])
 
 
+def test_p95_is_the_time_by_which_95_percent_of_all_trials_converged():
+    times = torch.arange(1.0, 41.0)  # 40 trials: 38 must have converged
+    assert summarize(times)["p95_time"] == 38.0
+    times[[0, 5]] = math.nan  # 2 failures of 40 (5%): the last success is the 38th
+    assert summarize(times)["p95_time"] == 40.0
+    times[7] = math.nan  # 3 failures: 95% never converged
+    assert math.isnan(summarize(times)["p95_time"])
+    assert summarize(torch.tensor([3.0]))["p95_time"] == 3.0
+
+
 def test_every_policy_sees_the_same_initial_states():
     seen = {}
 

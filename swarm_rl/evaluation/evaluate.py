@@ -16,15 +16,19 @@ from swarm_rl.evaluation.episodes import run_episodes
 
 COLUMNS = (
     "task", "policy", "num_agents", "trials", "successes", "convergence_rate",
-    "mean_time", "std_time", "median_time", "ci95_time",
+    "mean_time", "std_time", "median_time", "ci95_time", "p95_time",
 )
 
 
 def summarize(times: torch.Tensor) -> dict[str, float | int]:
     """Statistics of one (task, policy, K) cell; failures (NaN) count against the
-    convergence rate (in percent) and are excluded from the time statistics (in steps)."""
+    convergence rate (in percent) and are excluded from the time statistics (in steps),
+    except ``p95_time``: the first time by which 95% of all trials had reached the goal
+    (nearest rank; failures count as never, so it is NaN when more than 5% failed)."""
     ok = times[~times.isnan()].double()
     n = len(ok)
+    rank = math.ceil(0.95 * len(times))  # trials that must have converged
+    p95 = ok.sort().values[rank - 1].item() if n >= rank else math.nan
     std = ok.std().item() if n > 1 else (0.0 if n == 1 else math.nan)
     return {
         "trials": len(times),
@@ -34,6 +38,7 @@ def summarize(times: torch.Tensor) -> dict[str, float | int]:
         "std_time": std,
         "median_time": ok.median().item() if n else math.nan,
         "ci95_time": 1.96 * std / math.sqrt(n) if n > 1 else math.nan,
+        "p95_time": p95,
     }
 
 
@@ -113,12 +118,12 @@ def write_results(rows: list[dict], out_dir: str | Path, *, plot: bool = True) -
 def format_table(rows: list[dict]) -> str:
     """A Markdown table of the rows (times in steps, convergence rate in percent)."""
     lines = [
-        "| task | policy | K | trials | CR % | mean t | std t |",
-        "|---|---|---:|---:|---:|---:|---:|",
+        "| task | policy | K | trials | CR % | mean t | std t | p95 t |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['task']} | {r['policy']} | {r['num_agents']} | {r['trials']} | "
-            f"{r['convergence_rate']:.0f} | {r['mean_time']:.1f} | {r['std_time']:.1f} |"
+            f"{r['convergence_rate']:.0f} | {r['mean_time']:.1f} | {r['std_time']:.1f} | {r['p95_time']:.0f} |"
         )
     return "\n".join(lines)

@@ -7,6 +7,8 @@ checkpoint).
 
 from __future__ import annotations
 
+import os
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -71,6 +73,18 @@ def log_baselines(cfg: DictConfig, evaluate_policies: Callable, logger, step: in
         log_metrics(logger, eval_metrics(rows), step)
 
 
+def resident_mib() -> float:
+    """This process's resident memory now, in MiB (Linux: /proc; elsewhere the peak so far)."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError, AttributeError):
+        import resource
+
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        return peak / 2**20 if sys.platform == "darwin" else peak / 2**10
+
+
 def end_of_batch(
     cfg: DictConfig,
     done: int,
@@ -81,9 +95,10 @@ def end_of_batch(
     evaluate_policies: Callable,
     save: Callable[[int, dict], None],
 ) -> None:
-    """After ``done`` batches: periodic evaluation, logging, periodic checkpoint."""
+    """After ``done`` batches: periodic evaluation, resident memory, logging, periodic checkpoint."""
     if cfg.eval.interval and (done % cfg.eval.interval == 0 or done == cfg.train.iterations):
         metrics.update(eval_metrics(evaluate_policies(list(cfg.eval.agents), cfg.eval.trials, ["learned"])))
+    metrics["system/rss_mib"] = resident_mib()
     log_metrics(logger, metrics, done)
     history.append(metrics)
     if done % cfg.logger.checkpoint_interval == 0 or done == cfg.train.iterations:
