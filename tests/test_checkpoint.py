@@ -112,6 +112,7 @@ def test_a_network_that_does_not_fit_its_weights_is_a_clear_error(tmp_path):
     ([1, 2, 3], "no 'format' field"),
     ({"format": "other/1"}, "no 'format' field"),
     ({"format": "swarm-rl/99"}, "newer swarm-rl"),
+    ({"format": "swarm-rl/x"}, "which no swarm-rl wrote"),
 ])
 def test_what_is_not_a_readable_checkpoint_is_named(tmp_path, content, message):
     path = tmp_path / "x.pt"
@@ -166,3 +167,16 @@ def test_the_cli_pins_the_kernels_before_torch_runs_any_and_records_them(tmp_pat
     if native in ("AVX2", "AVX512"):
         assert recorded["aten_cpu_capability"] == "AVX2" and recorded["mkl_cbwr"] == "AVX2"
     assert recorded["threads"] == "1" and recorded["cpu"]
+
+
+def test_a_folder_or_an_unreadable_file_is_named(tmp_path):
+    with pytest.raises(ValueError, match="is a folder, not a file"):
+        ckpt.load(tmp_path)
+    with pytest.raises(ValueError, match="does not exist"):
+        ckpt.load(tmp_path / "missing.pt")
+    if os.geteuid() != 0:  # root reads any file
+        locked = tmp_path / "locked.pt"
+        locked.write_bytes(SHIPPED.read_bytes())
+        locked.chmod(0)
+        with pytest.raises(ValueError, match="permission denied"):
+            ckpt.load(locked)

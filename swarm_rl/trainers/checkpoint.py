@@ -82,17 +82,22 @@ def load(path: str | Path, *, require: tuple[str, ...] = ()) -> dict:
     path = Path(path)
     name = repr(str(path))
     if not path.is_file():
-        raise ValueError(f"checkpoint {name} does not exist")
+        raise ValueError(f"checkpoint {name} {'is a folder, not a file' if path.is_dir() else 'does not exist'}")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
+    except PermissionError:
+        raise ValueError(f"checkpoint {name} cannot be read (permission denied)") from None
     except Exception as error:  # noqa: BLE001 - torch raises many types for a bad file; all mean the same
         raise ValueError(f"{name} is not a swarm-rl checkpoint: {_unreadable(error)}") from None
     if not isinstance(payload, dict) or not isinstance(payload.get("format"), str) \
             or not payload["format"].startswith("swarm-rl/"):
         raise ValueError(f"{name} is not a swarm-rl checkpoint (no 'format' field naming swarm-rl)")
     if payload["format"] not in READABLE:
-        raise ValueError(f"{name} has format {payload['format']!r}, written by a newer swarm-rl; this one "
-                         f"reads {', '.join(READABLE)}: upgrade swarm-rl to use it")
+        number = payload["format"].removeprefix("swarm-rl/")
+        newer = number.isdigit() and int(number) > int(FORMAT.removeprefix("swarm-rl/"))
+        raise ValueError(f"{name} has format {payload['format']!r}"
+                         + (", written by a newer swarm-rl (upgrade to read it)" if newer else ", which no swarm-rl wrote")
+                         + f"; this version reads {', '.join(READABLE)}")
     for field, value in payload.items():
         types = FIELD_TYPES.get(field)
         if types is not None and not isinstance(value, types):
