@@ -8,7 +8,7 @@ from torchrl.envs.utils import check_env_specs
 
 from swarm_rl import keys
 from swarm_rl.envs import ParticleAssignmentEnv, RendezvousEnv, make_env
-from swarm_rl.envs._base import sample_disc, sample_patch
+from swarm_rl.envs.starts import sample_disc, sample_patch
 from swarm_rl.envs.geometry import is_connected, pairwise_squared_distances, visibility
 from swarm_rl.evaluation import run_episodes
 from swarm_rl.experts import make_policy
@@ -286,6 +286,7 @@ def test_expert_labels_match_the_centralized_policy():
         ({"patch_of": 5}, "patch_of"),
         ({"patch_of": 3}, "patch_of"),
         ({"patch_of": 20.0}, "patch_of"),
+        ({"start": "hexagon"}, "start"),
     ],
 )
 def test_bad_parameters_raise_value_error_naming_the_field(kwargs, field):

@@ -1,11 +1,15 @@
+import math
+
 import pytest
 import torch
 
+from swarm_rl import keys
 from swarm_rl.cli import main as cli
 from swarm_rl.envs import ParticleAssignmentEnv, RendezvousEnv
 from swarm_rl.evaluation.policies import load_learned_policy
 from swarm_rl.trainers import checkpoint as ckpt
-from swarm_rl.trainers.config import load_config
+from swarm_rl.trainers import dagger
+from swarm_rl.trainers.config import load_config, training_starts
 from swarm_rl.trainers.dagger import train
 
 TINY = [
@@ -106,6 +110,37 @@ def test_patch_starts_change_training_but_not_the_evaluation_states(tmp_path):
     assert disc["history"][0]["train/loss"] != patch["history"][0]["train/loss"]
     expert = [[r for r in run["rows"] if r["policy"] == "centralized"] for run in (disc, patch)]
     assert expert[0] == expert[1]  # the final table's baselines ran from the same disc starts
+
+
+def test_disc_configs_pass_no_start_and_others_pass_theirs():
+    assert training_starts(load_config([])) == {"patch_of": 100}
+    assert training_starts(load_config(["env.patch_of=0"])) == {}
+    assert training_starts(load_config(["env.start=mixed"])) == {"patch_of": 100, "start": "mixed"}
+
+
+@pytest.mark.parametrize(("overrides", "rule"), [
+    (["env.start=hexagon"], "dumbbell"),
+    (["task=particle_assignment", "env.start=ring"], "unless task=rendezvous"),
+])
+def test_bad_start_config_names_the_field_and_the_rule(overrides, rule):
+    with pytest.raises(ValueError, match="env.start") as error:
+        load_config(overrides)
+    assert rule in str(error.value)
+
+
+def test_training_config_with_a_ring_start_builds_the_env_with_that_family(tmp_path, monkeypatch):
+    built, make_env = [], dagger.make_env
+
+    def recording_make_env(task, **kwargs):
+        built.append(make_env(task, **kwargs))
+        return built[-1]
+
+    monkeypatch.setattr(dagger, "make_env", recording_make_env)
+    train(_config(tmp_path, "train.iterations=1", "env.patch_of=0", "env.start=ring"), progress=False)
+    assert [env.start for env in built] == ["ring"]
+    env = built[0]
+    positions = env.reset()[keys.POSITIONS]  # [num_envs, K, 2], all in the ring's outer band
+    assert (positions.norm(dim=-1) >= env.swarm_radius / math.sqrt(3) - 1e-5).all()
 
 
 def test_yaml_floats_in_exponent_form_are_floats():

@@ -4,6 +4,7 @@ from swarm_rl.envs import geometry  # noqa: F401  (imported first: the experts b
 from swarm_rl.envs._base import SwarmEnv
 from swarm_rl.envs.particle_assignment import ParticleAssignmentEnv
 from swarm_rl.envs.rendezvous import RendezvousEnv
+from swarm_rl.envs.starts import START_FAMILIES, START_OPTIONS
 
 TASKS = {"rendezvous": RendezvousEnv, "particle_assignment": ParticleAssignmentEnv}
 
@@ -15,4 +16,5 @@ def make_env(task: str, **kwargs) -> SwarmEnv:
     return TASKS[task](**kwargs)
 
 
-__all__ = ["SwarmEnv", "RendezvousEnv", "ParticleAssignmentEnv", "TASKS", "make_env"]
+__all__ = ["SwarmEnv", "RendezvousEnv", "ParticleAssignmentEnv", "TASKS", "START_FAMILIES", "START_OPTIONS",
+           "make_env"]

@@ -26,48 +26,7 @@ from torchrl.envs import EnvBase
 from swarm_rl import keys
 from swarm_rl.envs import checks, rewards
 from swarm_rl.envs.dynamics import clip_norm, double_integrator, pd_control
-from swarm_rl.envs.geometry import action_centres, num_bins, pairwise_squared_distances, visibility
-
-
-def sample_disc(shape: Sequence[int], radius: float, generator: torch.Generator, device) -> torch.Tensor:
-    """Points uniform in a disc of the given radius centred at the origin: [*shape, 2]."""
-    r = radius * torch.rand(*shape, generator=generator, device=device).sqrt()
-    theta = 2 * math.pi * torch.rand(*shape, generator=generator, device=device)
-    return torch.stack([r * theta.cos(), r * theta.sin()], dim=-1)
-
-
-def sample_patch(
-    pool: torch.Tensor, size: int, d_lim: float, generator: torch.Generator
-) -> torch.Tensor:
-    """A random connected patch of ``size`` points out of each swarm of ``pool``.
-
-    Grown from a random point by adding, one at a time, a point seen (within ``d_lim``)
-    from the patch, chosen with probability proportional to the number of patch points
-    that see it; where the pool has no such point left a random one is taken (the patch
-    is then disconnected, which a start check rejects).
-
-    pool [n, M, 2] -> [n, size, 2], centred at the origin.
-    """
-    n, m, _ = pool.shape
-    if not 1 <= size <= m:
-        raise ValueError(f"the patch size must lie in [1, {m}], got {size}")
-    sees = visibility(pairwise_squared_distances(pool), d_lim, exclude_self=True).float()  # [n, M, M]
-    rows = torch.arange(n, device=pool.device)
-    pick = torch.randint(m, (n,), generator=generator, device=pool.device)
-    chosen = torch.zeros(n, m, dtype=torch.bool, device=pool.device)
-    seen_by = torch.zeros(n, m, device=pool.device)  # patch points that see each pool point
-    order = []
-    for _ in range(size - 1):
-        chosen[rows, pick] = True
-        seen_by += sees[rows, pick]
-        order.append(pick)
-        weight = seen_by.masked_fill(chosen, 0.0)  # [n, M]
-        stranded = weight.sum(-1) == 0
-        weight[stranded] = (~chosen[stranded]).float()
-        pick = torch.multinomial(weight, 1, generator=generator).squeeze(-1)
-    order.append(pick)
-    patch = pool[rows.unsqueeze(-1), torch.stack(order, -1)]  # [n, size, 2]
-    return patch - patch.mean(-2, keepdim=True)
+from swarm_rl.envs.geometry import action_centres, num_bins
 
 
 class SwarmEnv(EnvBase):

@@ -8,11 +8,12 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import Unbounded
 
-from swarm_rl.envs._base import SwarmEnv, sample_disc
+from swarm_rl.envs._base import SwarmEnv
 from swarm_rl.envs.checks import non_negative, positive
 from swarm_rl.envs.dynamics import pd_control, repulsion
 from swarm_rl.envs.geometry import is_connected, pairwise_squared_distances, visibility, visible_bins
 from swarm_rl.envs.rewards import assignment_reward
+from swarm_rl.envs.starts import sample_disc
 from swarm_rl.experts.laws import assignment_expert
 
 

@@ -6,10 +6,11 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import Unbounded
 
-from swarm_rl.envs._base import SwarmEnv, sample_disc, sample_patch
+from swarm_rl.envs._base import SwarmEnv
 from swarm_rl.envs.checks import non_negative
-from swarm_rl.envs.rewards import rendezvous_reward
 from swarm_rl.envs.geometry import is_connected, visible_bins
+from swarm_rl.envs.rewards import rendezvous_reward
+from swarm_rl.envs.starts import check_start, sample_patch, sample_start
 from swarm_rl.experts.laws import rendezvous_expert
 
 
@@ -18,8 +19,9 @@ class RendezvousEnv(SwarmEnv):
     at most ``eps`` (``t_RV`` is the step at which that first happens).
 
     Observation of agent ``i``: the number of visible neighbours in each of its ``P`` bins.
-    Initial states are uniform in a disc (same density for every ``K``), with a connected
-    visibility graph and a diameter above ``eps``; others are resampled.
+    Initial states are drawn from a start family (default: uniform in a disc; same density
+    for every ``K``, :mod:`swarm_rl.envs.starts`), with a connected visibility graph and a
+    diameter above ``eps``; others are resampled.
 
     Failed agents (see :class:`~swarm_rl.transforms.AgentFailure`) are left out of the
     diameter and of the expert's circle.
@@ -30,9 +32,12 @@ class RendezvousEnv(SwarmEnv):
 
     Keyword Args:
         eps: rendezvous tolerance on the diameter (default 0.7).
-        patch_of: ``0`` (default) starts the swarm uniform in its disc; ``M > K`` starts it
-            as a random connected patch of a swarm of ``M`` agents drawn uniform in that
-            swarm's disc (same density): ``K`` agents placed as part of a larger swarm.
+        start: the family of initial shapes, one of
+            :data:`~swarm_rl.envs.starts.START_OPTIONS` (default ``"disc"``, the paper's
+            uniform disc; ``"mixed"`` draws a family per swarm), all at the disc's density.
+        patch_of: ``0`` (default) starts the swarm as a ``start`` of ``K`` agents; ``M > K``
+            starts it as a random connected patch of a ``start`` of ``M`` agents (same
+            density): ``K`` agents placed as part of a larger swarm.
         diameter_shaping: weight of the diameter decrease in the reward (default 0).
         **kwargs: see :class:`~swarm_rl.envs._base.SwarmEnv`.
     """
@@ -42,12 +47,13 @@ class RendezvousEnv(SwarmEnv):
     supports_failures = True  # failed agents leave the diameter and the SEC
 
     def __init__(self, *, num_agents: int, eps: float = 0.7, diameter_shaping: float = 0.0,
-                 patch_of: int = 0, **kwargs):
+                 start: str = "disc", patch_of: int = 0, **kwargs):
         if not (isinstance(eps, (int, float)) and eps > 0):
             raise ValueError(f"eps must be a positive number, got {eps!r}")
         if not (isinstance(patch_of, int) and (patch_of == 0 or patch_of > num_agents)):
             raise ValueError(f"patch_of must be 0 or an integer > num_agents ({num_agents}), got {patch_of!r}")
         self.eps = float(eps)
+        self.start = check_start(start)
         self.patch_of = patch_of
         self.diameter_shaping = non_negative("diameter_shaping", diameter_shaping)
         super().__init__(num_agents=num_agents, **kwargs)
@@ -58,10 +64,11 @@ class RendezvousEnv(SwarmEnv):
     def _sample_states(self, n: int) -> TensorDict:
         k = self.num_agents
         if self.patch_of:
-            pool = sample_disc((n, self.patch_of), self.disc_radius_for(self.patch_of), self.rng, self.device)
+            pool = sample_start(self.start, (n, self.patch_of), self.disc_radius_for(self.patch_of),
+                                self.rng, self.device)
             positions = sample_patch(pool, k, self.d_lim, self.rng)
         else:
-            positions = sample_disc((n, k), self.swarm_radius, self.rng, self.device)
+            positions = sample_start(self.start, (n, k), self.swarm_radius, self.rng, self.device)
         return TensorDict(
             {"positions": positions, "velocities": torch.zeros_like(positions)},
             batch_size=[n],

@@ -15,6 +15,8 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from swarm_rl.envs.starts import START_OPTIONS
+
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 TASKS = ("rendezvous", "particle_assignment")
 STAGES = ("imitation", "finetune")
@@ -29,6 +31,10 @@ class EnvSection:
     # random connected patches of an M-agent swarm at the same density. Evaluation always
     # starts from the disc.
     patch_of: int = 0
+    # shape family of the training starts (rendezvous only; of the M-agent pool with
+    # patch_of): "disc" (the paper's), "mixed" (a family drawn per swarm) or one of
+    # swarm_rl.envs.starts.START_FAMILIES, all at the disc's density
+    start: str = "disc"
 
 
 @dataclass
@@ -130,6 +136,8 @@ def _check(cfg: DictConfig) -> None:
     need(cfg.env.patch_of == 0 or cfg.env.patch_of > cfg.env.num_agents, "env.patch_of",
          f"must be 0 or greater than env.num_agents ({cfg.env.num_agents})")
     need(cfg.env.patch_of == 0 or cfg.task == "rendezvous", "env.patch_of", "must be 0 unless task=rendezvous")
+    need(cfg.env.start in START_OPTIONS, "env.start", f"must be one of {', '.join(START_OPTIONS)}")
+    need(cfg.env.start == "disc" or cfg.task == "rendezvous", "env.start", "must be 'disc' unless task=rendezvous")
     need(cfg.model.aggregate in ("sum", "concat"), "model.aggregate", "must be 'sum' or 'concat'")
     need(cfg.model.input_norm in ("normalized", "raw"), "model.input_norm", "must be 'normalized' or 'raw'")
     need(len(cfg.model.hidden) >= 1 and all(isinstance(h, int) and h >= 1 for h in cfg.model.hidden),
@@ -191,5 +199,9 @@ def load_config(overrides: list[str] | None = None, *, base: dict | None = None)
 
 
 def training_starts(cfg: DictConfig) -> dict:
-    """Environment arguments of the training starts (``env.patch_of``); none for the disc."""
-    return {"patch_of": cfg.env.patch_of} if cfg.env.patch_of else {}
+    """Environment arguments of the training starts (``env.patch_of``, ``env.start``), each
+    only where it differs from the disc (so that disc configs build the env as before)."""
+    starts = {"patch_of": cfg.env.patch_of} if cfg.env.patch_of else {}
+    if cfg.env.start != "disc":
+        starts["start"] = cfg.env.start
+    return starts
