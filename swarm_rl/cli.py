@@ -71,6 +71,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="fault injection, e.g. --fault message_dropout=0.2 (repeatable): "
                          "message_dropout, message_noise, agent_failure, failure_step, "
                          "observation_noise, visibility; see swarm_rl.transforms.Faults")
+    ev.add_argument("--hold-steps", type=int, default=0, metavar="N",
+                    help="simulate N more steps after each trial's goal time and report whether "
+                         "the goal held all along with the centroid within 0.5 d_lim (hold %%), "
+                         "the goal alone (met %%) and the centroid drift; default 0 (none); "
+                         "issue 12's check is 300")
     ev.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
     rd = sub.add_parser("render", help="draw one episode as a GIF and a PNG of chosen frames")
@@ -122,7 +127,8 @@ def _evaluate(args) -> None:
     agents = args.agents or _int_list(DEFAULT_AGENTS[args.task])
     rows = evaluate(task=args.task, policies=policies, agents=agents, trials=args.trials,
                     seed=args.seed, env_kwargs=env_options(args.task, args.env),
-                    deterministic=not args.stochastic, faults=faults, progress=not args.no_progress)
+                    deterministic=not args.stochastic, faults=faults, hold_steps=args.hold_steps,
+                    progress=not args.no_progress)
     paths = write_results(rows, args.out)
     print(format_table(rows))
     print("wrote " + ", ".join(str(p) for p in paths.values()))

@@ -8,7 +8,8 @@ from PIL import Image
 
 from swarm_rl import keys
 from swarm_rl.cli import main
-from swarm_rl.evaluation import COLUMNS, evaluate, summarize, write_results
+from swarm_rl.envs import RendezvousEnv
+from swarm_rl.evaluation import COLUMNS, evaluate, format_table, summarize, write_results
 from swarm_rl.experts import make_policy
 
 
@@ -92,6 +93,7 @@ def test_cli_evaluate_particle_assignment_defaults_to_the_expert(tmp_path):
         (["evaluate", "--env", "warp=2", "--agents", "4", "--trials", "1"], "warp"),
         (["evaluate", "--env", "d_lim=-1", "--agents", "4", "--trials", "1"], "d_lim"),
         (["evaluate", "--trials", "0", "--agents", "4"], "trials"),
+        (["evaluate", "--hold-steps", "-1", "--agents", "4", "--trials", "1"], "hold_steps"),
         (["render", "--policy", "telepathy", "--agents", "4"], "telepathy"),
     ],
 )
@@ -115,3 +117,73 @@ def test_write_results_round_trips_nan(tmp_path):
     rows = [{"task": "rendezvous", "policy": "p", "num_agents": 3, **summarize(torch.tensor([math.nan]))}]
     paths = write_results(rows, tmp_path, plot=False)
     assert math.isnan(json.loads(paths["json"].read_text())[0]["mean_time"])
+
+
+HOLD_TIME_FIELDS = ("trials", "successes", "convergence_rate", "mean_time", "std_time", "median_time", "p95_time")
+
+
+def test_centralized_expert_holds_with_tiny_drift():
+    rows = evaluate(task="rendezvous", policies=["centralized"], agents=[6], trials=7, seed=5, hold_steps=40,
+                    progress=False)
+    assert rows[0]["convergence_rate"] == 100.0
+    assert rows[0]["hold_rate"] == 100.0 and rows[0]["met_rate"] == 100.0
+    assert 0.0 < rows[0]["median_drift"] <= rows[0]["max_drift"] < 0.1  # limit: 0.5 d_lim = 0.5
+
+
+def test_a_swarm_that_drives_away_after_meeting_does_not_hold():
+    def drive_away_factory(name, env):
+        expert = make_policy("centralized", env)
+
+        def act(td):  # the expert until the goal, then everyone to its east sector
+            td = expert(td)
+            met = td["terminated"].reshape(-1, 1)  # [B, 1]
+            return td.set(keys.ACTION, torch.where(met, 1, td[keys.ACTION]))
+
+        return act
+
+    rows = evaluate(task="rendezvous", policies=["away"], agents=[5], trials=4, seed=1, hold_steps=30,
+                    make_policy=drive_away_factory, progress=False)
+    assert rows[0]["convergence_rate"] == 100.0 and rows[0]["hold_rate"] == 0.0
+    assert rows[0]["median_drift"] > 1.0
+
+
+def test_hold_window_leaves_the_goal_statistics_alone_and_is_nan_without_it():
+    kwargs = {"task": "rendezvous", "policies": ["circumcenter"], "agents": [8], "trials": 6, "seed": 4,
+              "progress": False}
+    plain, held = evaluate(**kwargs)[0], evaluate(hold_steps=25, **kwargs)[0]
+    assert {f: plain[f] for f in HOLD_TIME_FIELDS} == {f: held[f] for f in HOLD_TIME_FIELDS}
+    assert all(math.isnan(plain[f]) for f in ("hold_rate", "met_rate", "median_drift", "max_drift"))
+    assert math.isfinite(held["hold_rate"])
+    assert "hold %" not in format_table([plain]) and "hold %" in format_table([plain, held])
+
+
+def test_evaluate_from_ring_starts_runs_and_differs_from_the_disc():
+    seen = {}
+
+    def recording_factory(name, env):
+        policy = make_policy(name, env)
+
+        def act(td):
+            seen.setdefault(env.start, td[keys.POSITIONS].clone())
+            return policy(td)
+
+        return act
+
+    kwargs = {"task": "rendezvous", "policies": ["centralized"], "agents": [12], "trials": 5, "seed": 2,
+              "make_policy": recording_factory, "progress": False}
+    disc, ring = evaluate(**kwargs), evaluate(env_kwargs={"start": "ring"}, **kwargs)
+    assert ring[0]["convergence_rate"] == 100.0 and ring[0]["mean_time"] != disc[0]["mean_time"]
+    inner = RendezvousEnv(num_agents=12, seed=0).swarm_radius / math.sqrt(3)  # the ring's hole
+    assert (seen["ring"].norm(dim=-1) >= inner - 1e-5).all()
+    assert (seen["disc"].norm(dim=-1) < inner).any()
+
+
+def test_cli_evaluate_hold_steps_and_start_reach_the_results(tmp_path, capsys):
+    out = tmp_path / "held"
+    assert main(["evaluate", "--agents", "5", "--trials", "3", "--policies", "centralized", "--hold-steps", "20",
+                 "--env", "start=ring", "--out", str(out), "--no-progress"]) == 0
+    with open(out / "results.csv") as f:
+        row = next(csv.DictReader(f))
+    assert float(row["hold_rate"]) == 100.0 and float(row["max_drift"]) < 0.5
+    assert json.loads((out / "results.json").read_text())[0]["met_rate"] == 100.0
+    assert "| hold % | met % | drift med | drift max |" in capsys.readouterr().out

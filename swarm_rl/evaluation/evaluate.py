@@ -13,18 +13,21 @@ from tqdm.auto import tqdm
 
 from swarm_rl.envs import make_env
 from swarm_rl.evaluation.episodes import run_episodes
+from swarm_rl.evaluation.hold import Hold, hold_outcome, summarize_hold
 
 COLUMNS = (
     "task", "policy", "num_agents", "trials", "successes", "convergence_rate",
     "mean_time", "std_time", "median_time", "ci95_time", "p95_time",
+    "hold_rate", "met_rate", "median_drift", "max_drift",
 )
 
 
-def summarize(times: torch.Tensor) -> dict[str, float | int]:
+def summarize(times: torch.Tensor, hold: Hold | None = None) -> dict[str, float | int]:
     """Statistics of one (task, policy, K) cell; failures (NaN) count against the
     convergence rate (in percent) and are excluded from the time statistics (in steps),
     except ``p95_time``: the first time by which 95% of all trials had reached the goal
-    (nearest rank; failures count as never, so it is NaN when more than 5% failed)."""
+    (nearest rank; failures count as never, so it is NaN when more than 5% failed).
+    ``hold``: the cell's hold window, if one was run (:func:`~swarm_rl.evaluation.hold.summarize_hold`)."""
     ok = times[~times.isnan()].double()
     n = len(ok)
     rank = math.ceil(0.95 * len(times))  # trials that must have converged
@@ -39,6 +42,7 @@ def summarize(times: torch.Tensor) -> dict[str, float | int]:
         "median_time": ok.median().item() if n else math.nan,
         "ci95_time": 1.96 * std / math.sqrt(n) if n > 1 else math.nan,
         "p95_time": p95,
+        **summarize_hold(hold),
     }
 
 
@@ -53,6 +57,8 @@ def evaluate(
     make_policy=None,
     deterministic: bool = True,
     faults=None,
+    hold_steps: int = 0,
+    drift_limit: float | None = None,
     progress: bool = True,
 ) -> list[dict]:
     """One row per (policy, K): every policy starts from the same ``trials`` initial
@@ -72,6 +78,13 @@ def evaluate(
         faults: a :class:`~swarm_rl.transforms.Faults` applied to every cell (its random
             draws seeded with ``seed``, so every policy meets the same faults); ``make_policy``
             then also receives ``channel=``.
+        hold_steps: ``N > 0`` simulates every trial that reached its goal ``N`` steps
+            further with the same policy and reports whether it held there
+            (:mod:`swarm_rl.evaluation.hold`): ``hold_rate``, ``met_rate``,
+            ``median_drift``, ``max_drift`` (NaN with the default 0). A trial's window may run past the
+            env's horizon (goal times still count up to the horizon only).
+        drift_limit: how far the centroid may move in the window of a trial that held
+            (default ``0.5 * d_lim``).
         progress: show a progress bar.
     """
     if make_policy is None:
@@ -86,6 +99,7 @@ def evaluate(
         bar.set_postfix_str(f"{name} K={k}")
         env = make_env(task, num_agents=k, batch_size=[trials], seed=seed, expert_labels=False,
                        **(env_kwargs or {}))
+        limit = 0.5 * env.d_lim if drift_limit is None else drift_limit
         if faults is not None:
             env = faults.apply(env, seed=seed)
             policy = make_policy(name, env, channel=faults.channel(seed=seed))
@@ -93,8 +107,12 @@ def evaluate(
             policy = make_policy(name, env)
         if not deterministic:
             torch.manual_seed(seed)
-        episodes = run_episodes(env, policy, deterministic=deterministic)
-        rows.append({"task": task, "policy": name, "num_agents": k, **summarize(episodes.times)})
+        episodes = run_episodes(env, policy, deterministic=deterministic, hold_steps=hold_steps)
+        hold = None
+        if hold_steps:
+            hold = hold_outcome(episodes.goal, episodes.centroids, episodes.times, hold_steps=hold_steps,
+                                drift_limit=limit)
+        rows.append({"task": task, "policy": name, "num_agents": k, **summarize(episodes.times, hold)})
     return rows
 
 
@@ -116,14 +134,21 @@ def write_results(rows: list[dict], out_dir: str | Path, *, plot: bool = True) -
 
 
 def format_table(rows: list[dict]) -> str:
-    """A Markdown table of the rows (times in steps, convergence rate in percent)."""
-    lines = [
-        "| task | policy | K | trials | CR % | mean t | std t | p95 t |",
-        "|---|---|---:|---:|---:|---:|---:|---:|",
-    ]
+    """A Markdown table of the rows (times in steps, convergence rate in percent); with
+    the hold columns (hold and met rates in percent, centroid drift) where any row has them."""
+    held = any(not math.isnan(r.get("hold_rate", math.nan)) for r in rows)
+    head = "| task | policy | K | trials | CR % | mean t | std t | p95 t |"
+    rule = "|---|---|---:|---:|---:|---:|---:|---:|"
+    if held:
+        head, rule = head + " hold % | met % | drift med | drift max |", rule + "---:|---:|---:|---:|"
+    lines = [head, rule]
     for r in rows:
-        lines.append(
+        line = (
             f"| {r['task']} | {r['policy']} | {r['num_agents']} | {r['trials']} | "
             f"{r['convergence_rate']:.0f} | {r['mean_time']:.1f} | {r['std_time']:.1f} | {r['p95_time']:.0f} |"
         )
+        if held:
+            line += (f" {r['hold_rate']:.0f} | {r['met_rate']:.0f} | {r['median_drift']:.2f} |"
+                     f" {r['max_drift']:.2f} |")
+        lines.append(line)
     return "\n".join(lines)
