@@ -187,3 +187,10 @@ def test_cli_evaluate_hold_steps_and_start_reach_the_results(tmp_path, capsys):
     assert float(row["hold_rate"]) == 100.0 and float(row["max_drift"]) < 0.5
     assert json.loads((out / "results.json").read_text())[0]["met_rate"] == 100.0
     assert "| hold % | met % | drift med | drift max |" in capsys.readouterr().out
+
+
+def test_particle_assignment_holds_on_its_own_goal():
+    rows = evaluate(task="particle_assignment", policies=["centralized"], agents=[3], trials=5, seed=2,
+                    hold_steps=15, progress=False)
+    assert rows[0]["convergence_rate"] == 100.0 and rows[0]["met_rate"] == 100.0  # every target stays covered
+    assert rows[0]["hold_rate"] == 100.0 and rows[0]["max_drift"] < 0.5
