@@ -31,6 +31,7 @@ TARGETS = (STATE, "targets")  # [*B, K, 2] (particle assignment only)
 STEP_COUNT = "step_count"  # [*B, 1] steps taken since the last reset
 DIAMETER = "diameter"  # [*B, 1] largest pairwise distance (rendezvous)
 NUM_COVERED = "num_covered"  # [*B, 1] targets with an agent within eps (assignment)
+GOAL_STEPS = "goal_steps"  # [*B, 1] consecutive states in which the goal held (env goal_hold > 0)
 
 DONE = "done"
 TERMINATED = "terminated"

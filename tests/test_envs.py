@@ -234,6 +234,34 @@ def test_rendezvous_terminates_when_diameter_within_eps_and_truncates_at_horizon
     assert td[keys.REWARD][0].eq(0).all() and td[keys.REWARD][1].eq(-1).all()
 
 
+def test_with_goal_hold_an_episode_ends_only_after_the_goal_held_that_many_more_steps():
+    env = RendezvousEnv(num_agents=K, batch_size=[3], goal_hold=2, seed=0)
+    td = env.reset()
+    positions = td[keys.POSITIONS].clone()
+    velocities = torch.zeros_like(positions)
+    met = 0.1 * positions[0] / positions[0].norm(dim=-1).max()  # diameter <= 0.2
+    positions[0] = positions[1] = met
+    velocities[1, :, 0] = 50.0 * met[:, 0]  # swarm 1 flies apart: its goal breaks
+    state = td.set(keys.POSITIONS, positions).set(keys.VELOCITIES, velocities)
+    td = env.reset(state, set_state=True)
+    assert td[keys.GOAL_STEPS].squeeze(-1).tolist() == [1, 1, 0] and not td["done"].any()
+    stay = torch.zeros(3, K, dtype=torch.long)
+    counts, ended = [], []
+    for _ in range(3):
+        td = env.step(td.set(keys.ACTION, stay))["next"]
+        counts.append(td[keys.GOAL_STEPS].squeeze(-1).tolist())
+        ended.append(td["terminated"].squeeze(-1).tolist())
+    assert [c[0] for c in counts] == [2, 3, 4] and [e[0] for e in ended] == [False, True, True]
+    assert counts[-1][1] == 0 and not any(e[1] for e in ended)
+    assert not any(e[2] for e in ended)
+    assert keys.GOAL_STEPS not in RendezvousEnv(num_agents=K, seed=0).reset().keys()
+
+
+def test_goal_hold_must_be_a_non_negative_integer():
+    with pytest.raises(ValueError, match="goal_hold"):
+        RendezvousEnv(num_agents=K, goal_hold=-1)
+
+
 def test_particle_assignment_counts_covered_and_uncovered_targets():
     env = ParticleAssignmentEnv(num_agents=2, batch_size=[1], seed=0)
     state = TensorDict({

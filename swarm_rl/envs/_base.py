@@ -48,6 +48,11 @@ class SwarmEnv(EnvBase):
             not hold (default 1; the tasks add their own terms, :mod:`swarm_rl.envs.rewards`).
         expert_labels: emit the centralized expert's action at every step.
         max_resample: rounds of rejection sampling before a reset gives up.
+        goal_hold: ``0`` (default) terminates an episode at the first step at which its goal
+            holds (the paper's ``t_RV``, ``t_PA``); ``H > 0`` only once the goal has held for
+            ``H`` further consecutive steps (a swarm that meets and breaks apart starts
+            over), so that training sees, and the expert labels, swarms that must stay met.
+            The count is emitted as ``goal_steps``.
         device: torch device of every tensor.
         seed: seed of the environment's ``torch.Generator`` (random if ``None``).
     """
@@ -74,6 +79,7 @@ class SwarmEnv(EnvBase):
         step_penalty: float = 1.0,
         expert_labels: bool = True,
         max_resample: int = 1000,
+        goal_hold: int = 0,
         device: torch.device | str | None = None,
         seed: int | None = None,
     ):
@@ -88,6 +94,9 @@ class SwarmEnv(EnvBase):
             raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}")
         if not isinstance(max_resample, int) or max_resample < 1:
             raise ValueError(f"max_resample must be an integer >= 1, got {max_resample!r}")
+        if not isinstance(goal_hold, int) or goal_hold < 0:
+            raise ValueError(f"goal_hold must be an integer >= 0, got {goal_hold!r}")
+        self.goal_hold = goal_hold
         self.step_penalty = checks.non_negative("step_penalty", step_penalty)
         super().__init__(device=device or "cpu", batch_size=checks.batch_size(batch_size))
         self.num_agents = num_agents
@@ -176,6 +185,7 @@ class SwarmEnv(EnvBase):
             agents=Composite(agents, shape=(k,)),
             state=Composite(state),
             step_count=Unbounded(shape=(1,), dtype=torch.int64),
+            **({keys.GOAL_STEPS: Unbounded(shape=(1,), dtype=torch.int64)} if self.goal_hold else {}),
             **self._extra_specs(),
         )
         self.full_action_spec_unbatched = Composite(
@@ -296,7 +306,12 @@ class SwarmEnv(EnvBase):
         ``failed`` [n, K] marks failed agents, ``previous`` is the output of the states they
         were stepped from (for rewards that count changes)."""
         obs = self._observe(state, failed)
-        terminated = obs.pop("goal").unsqueeze(-1)  # [n, 1]
+        goal = obs.pop("goal").unsqueeze(-1)  # [n, 1]
+        terminated = goal
+        if self.goal_hold:  # terminate once the goal has held goal_hold more steps
+            run = goal.long() if previous is None else torch.where(goal, previous[keys.GOAL_STEPS] + 1, 0)
+            obs[keys.GOAL_STEPS] = run
+            terminated = run > self.goal_hold
         truncated = state["step_count"] >= self.horizon
         k = self.num_agents
         agents = {name: obs.pop(name) for name in ("observation", "adjacency", "neighbour_bins")}

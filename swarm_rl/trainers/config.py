@@ -35,6 +35,9 @@ class EnvSection:
     # patch_of): "disc" (the paper's), "mixed" (a family drawn per swarm) or one of
     # swarm_rl.envs.starts.START_FAMILIES, all at the disc's density
     start: str = "disc"
+    # training episodes end once the goal has held this many more steps (0: when it first
+    # holds, the paper's); evaluation keeps the paper's goal time
+    goal_hold: int = 0
 
 
 @dataclass
@@ -138,6 +141,7 @@ def _check(cfg: DictConfig) -> None:
     need(cfg.env.patch_of == 0 or cfg.task == "rendezvous", "env.patch_of", "must be 0 unless task=rendezvous")
     need(cfg.env.start in START_OPTIONS, "env.start", f"must be one of {', '.join(START_OPTIONS)}")
     need(cfg.env.start == "disc" or cfg.task == "rendezvous", "env.start", "must be 'disc' unless task=rendezvous")
+    need(cfg.env.goal_hold >= 0, "env.goal_hold", "must be >= 0")
     need(cfg.model.aggregate in ("sum", "concat"), "model.aggregate", "must be 'sum' or 'concat'")
     need(cfg.model.input_norm in ("normalized", "raw"), "model.input_norm", "must be 'normalized' or 'raw'")
     need(len(cfg.model.hidden) >= 1 and all(isinstance(h, int) and h >= 1 for h in cfg.model.hidden),
@@ -199,9 +203,12 @@ def load_config(overrides: list[str] | None = None, *, base: dict | None = None)
 
 
 def training_starts(cfg: DictConfig) -> dict:
-    """Environment arguments of the training starts (``env.patch_of``, ``env.start``), each
-    only where it differs from the disc (so that disc configs build the env as before)."""
+    """Environment arguments that only training uses (``env.patch_of``, ``env.start``,
+    ``env.goal_hold``), each only where it differs from the default (so that older
+    configs build the env as before)."""
     starts = {"patch_of": cfg.env.patch_of} if cfg.env.patch_of else {}
     if cfg.env.start != "disc":
         starts["start"] = cfg.env.start
+    if cfg.env.goal_hold:
+        starts["goal_hold"] = cfg.env.goal_hold
     return starts
