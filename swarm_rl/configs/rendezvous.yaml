@@ -7,6 +7,11 @@
 # policy then meets, at K = 10, the shapes that parts of a large swarm have, which measured
 # 96-98% at K = 100 against 38-78% for disc starts (README). patch_of: 0 gives the disc;
 # evaluation always starts from the disc.
+# Training episodes go on until the swarm has stayed met 20 more steps (env.goal_hold: 20),
+# so that the policy also imitates the expert on a met swarm: trained to stop at the goal
+# (goal_hold: 0), every policy met and then drove away together (hold 0% at K = 10-100,
+# drift 9-23 d_lim over 300 steps); with goal_hold: 20, hold 100% with drift <= 0.12 and the
+# same t_RV (README, "Controller checks").
 # Every field is documented in swarm_rl/trainers/config.py.
 task: rendezvous
 seed: 0
@@ -15,6 +20,7 @@ env:
   num_agents: 10
   num_envs: 10
   patch_of: 100
+  goal_hold: 20
 model:
   hidden: [32, 32]
   aggregate: concat
