@@ -72,6 +72,15 @@ def test_quick_tables_hold_finite_numbers_for_every_policy_and_k(quick_run):
     assert gaps["centralized"] == 0 and all(math.isfinite(g) for g in gaps.values())
 
 
+def test_performance_reports_the_hold_of_every_converged_policy(quick_run):
+    data = _section(quick_run, "performance")
+    assert data["hold_steps"] == performance.QUICK_HOLD_STEPS
+    expert = [r for r in data["rows"] if r["policy"] == "centralized"]
+    assert all(r["hold_rate"] == 100.0 and r["max_drift"] < 0.5 for r in expert)
+    report = (quick_run / "report.md").read_text()
+    assert "Hold (not a paper metric)" in report and "| 10 | 100% / " in report
+
+
 def test_claims_table_has_a_computed_verdict_per_claim(quick_run):
     claims = [c for name, module in SECTIONS.items() for c in module.claims(_section(quick_run, name))]
     assert len(claims) >= 10

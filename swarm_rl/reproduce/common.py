@@ -51,14 +51,15 @@ def labelled_factory(policies: dict[str, str | Path]):
 
 
 def evaluate_labelled(*, task: str, policies: dict[str, str | Path], trials_per_k: dict[int, int],
-                      seed: int, progress: bool, deterministic: bool = True) -> list[dict]:
+                      seed: int, progress: bool, deterministic: bool = True, hold_steps: int = 0) -> list[dict]:
     """``evaluate`` at each K with its own trial count (every policy on the same initial
-    states of that K), each row with its 95% intervals (:func:`with_intervals`)."""
+    states of that K), each row with its 95% intervals (:func:`with_intervals`);
+    ``hold_steps``: the hold window after the goal (``evaluate``'s)."""
     rows = []
     for k, trials in trials_per_k.items():
         rows += evaluate(task=task, policies=list(policies), agents=[k], trials=trials, seed=seed,
                          make_policy=labelled_factory(policies), deterministic=deterministic,
-                         progress=progress)
+                         hold_steps=hold_steps, progress=progress)
     return [with_intervals(r) for r in rows]
 
 
@@ -107,6 +108,17 @@ def fmt_cell(r: dict) -> str:
     if math.isnan(r["time_lo"]):
         return f"{cr} / {r['mean_time']:.1f}"
     return f"{cr} / {r['mean_time']:.1f} [{r['time_lo']:.1f}, {r['time_hi']:.1f}]"
+
+
+def hold_table(rows: list[dict], policies: list[str]) -> str:
+    """K down, policies across: hold rate % / largest centroid drift of the converged trials."""
+    ks = sorted({r["num_agents"] for r in rows})
+    lines = ["| K | " + " | ".join(policies) + " |", "|---:|" + "---|" * len(policies)]
+    for k in ks:
+        cells = [cell(rows, p, k) for p in policies]
+        lines.append(f"| {k} | " + " | ".join(
+            "-" if math.isnan(c["hold_rate"]) else f"{c['hold_rate']:.0f}% / {c['max_drift']:.2f}" for c in cells) + " |")
+    return "\n".join(lines)
 
 
 def markdown_table(rows: list[dict], policies: list[str]) -> str:

@@ -8,7 +8,7 @@ import math
 import time
 from pathlib import Path
 
-from swarm_rl.reproduce.common import Settings, cell, checkpoint_info, evaluate_labelled, markdown_table
+from swarm_rl.reproduce.common import Settings, cell, checkpoint_info, evaluate_labelled, hold_table, markdown_table
 from swarm_rl.reproduce.figures import plot_with_intervals
 
 NAME = "performance"
@@ -18,6 +18,9 @@ POLICIES = ["centralized", "circumcenter", "learned_n25", "learned_n0"]
 # (500 steps of a 200-agent swarm), so it gets fewer trials.
 FULL_TRIALS = {10: 50, 20: 50, 50: 50, 100: 50, 200: 25}
 QUICK_TRIALS = {10: 3, 20: 3}
+# Converged trials run this many steps past t_RV: a controller must keep the swarm met
+# (hold: the goal held all along and the centroid moved <= 0.5 d_lim; not a paper metric).
+HOLD_STEPS, QUICK_HOLD_STEPS = 300, 5
 
 
 def run(out_dir: Path, settings: Settings) -> dict:
@@ -26,12 +29,13 @@ def run(out_dir: Path, settings: Settings) -> dict:
     policies = {"centralized": "centralized", "circumcenter": "circumcenter",
                 "learned_n25": settings.checkpoints["learned_n25"],
                 "learned_n0": settings.checkpoints["learned_n0"]}
+    hold_steps = QUICK_HOLD_STEPS if settings.quick else HOLD_STEPS
     rows = evaluate_labelled(task="rendezvous", policies=policies, trials_per_k=trials,
-                             seed=settings.seed, progress=settings.progress)
+                             seed=settings.seed, progress=settings.progress, hold_steps=hold_steps)
     figure = plot_with_intervals(rows, Path(out_dir) / NAME / "performance.png", policies=POLICIES,
                                  time_name="t_RV", title=f"rendezvous, seed {settings.seed}")
     return {
-        "title": TITLE, "rows": rows, "policies": POLICIES, "seed": settings.seed,
+        "title": TITLE, "rows": rows, "policies": POLICIES, "seed": settings.seed, "hold_steps": hold_steps,
         "trials_per_k": trials, "figures": [str(figure.relative_to(out_dir))],
         "checkpoints": [checkpoint_info(policies[p]) for p in ("learned_n25", "learned_n0")],
         "wall_s": time.perf_counter() - t0,
@@ -45,6 +49,10 @@ def markdown(data: dict) -> str:
         "trials [95% t-interval].\n\n"
         + markdown_table(data["rows"], data["policies"]) + "\n\n"
         + f"![performance]({data['figures'][0]})\n"
+        + (f"\nHold (not a paper metric): of the converged trials, the share whose swarm stayed met "
+           f"for {data['hold_steps']} more steps with its centroid within 0.5 d_lim / the largest "
+           "centroid drift in that window (d_lim).\n\n" + hold_table(data["rows"], data["policies"]) + "\n"
+           if data.get("hold_steps") else "")
     )
 
 
