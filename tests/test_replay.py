@@ -54,7 +54,7 @@ def test_integer_types_are_the_narrowest_that_hold_the_range():
     assert integer_dtype(40_000) == torch.int32
     segments = _segments(k=300, p=9, comm=2, n=2, length=3)
     packed = SegmentPacker(num_agents=300, num_bins=9).pack(segments)
-    assert packed["steps", *keys.OBSERVATION].dtype == torch.int16
+    assert packed[("steps", *keys.OBSERVATION)].dtype == torch.int16
 
 
 def test_a_default_sized_segment_packs_into_under_6_kb_with_one_inflow():

@@ -73,7 +73,7 @@ def test_transforms_work_inside_batched_envs(wrapper):
         failed = td[keys.FAILED]  # [2, B, T, K]: 2 of 5 agents fail at step 1, in every worker
         started = td[keys.STEP_COUNT].squeeze(-1) >= 1  # (an episode that ends restarts at step 0)
         assert torch.equal(failed.sum(-1), torch.where(started, 2, 0))
-        moved = (td["next", *keys.POSITIONS] - td[keys.POSITIONS]).norm(dim=-1)
+        moved = (td[("next", *keys.POSITIONS)] - td[keys.POSITIONS]).norm(dim=-1)
         assert (moved[failed] == 0).all()
         assert not torch.equal(failed[0], failed[1])  # workers with their own seeds draw their own faults
     finally:
