@@ -20,9 +20,21 @@ def load_learned_policy(path: str | Path, env, *, comm_size: int | None = None, 
     return make_actor(build_net(payload), channel=channel)
 
 
+SHIELD_PREFIX = "shield:"
+
+
 def resolve_policy(name: str, env, *, channel=None):
     """``centralized``/``circumcenter``/``averaging`` or a path to a ``.pt`` checkpoint
-    (whose messages go through ``channel``; the laws send none)."""
+    (whose messages go through ``channel``; the laws send none). ``shield:NAME`` is policy
+    ``NAME`` behind the connectivity shield (:mod:`swarm_rl.experts.shield`), which
+    replaces every action that could break a visibility link."""
+    if name.startswith(SHIELD_PREFIX):
+        from swarm_rl.experts.shield import ConnectivityShield
+
+        inner = name[len(SHIELD_PREFIX):]
+        if not inner or inner.startswith(SHIELD_PREFIX):
+            raise ValueError(f"policy {name!r}: {SHIELD_PREFIX} must be followed by one policy name or file")
+        return ConnectivityShield(resolve_policy(inner, env, channel=channel), env)
     if name.endswith(".pt") or Path(name).is_file():
         return load_learned_policy(name, env, channel=channel)
     return make_law_policy(name, env)

@@ -1,0 +1,151 @@
+"""The connectivity shield: no visibility link of a start from rest ever breaks."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+
+from swarm_rl import keys
+from swarm_rl.envs import RendezvousEnv
+from swarm_rl.evaluation import evaluate
+from swarm_rl.evaluation.policies import resolve_policy
+from swarm_rl.experts.shield import ConnectivityShield, braking_points, link_keeping_actions
+
+PARAMS = {"d_lim": 1.0, "dt": 0.1, "kp": 4.0, "kd": 3.0, "u_max": 3.0}
+
+
+class RandomPolicy(TensorDictModuleBase):
+    """Uniform random actions, with logits (all equal but one favourite per agent)."""
+
+    def __init__(self, num_bins: int, seed: int, logits: bool = True):
+        super().__init__()
+        self.num_bins, self.logits = num_bins, logits
+        self.generator = torch.Generator().manual_seed(seed)
+        self.in_keys, self.out_keys = [keys.POSITIONS], [keys.ACTION, keys.LOGITS]
+
+    def forward(self, td):
+        shape = td.get(keys.POSITIONS).shape[:-1]
+        action = torch.randint(self.num_bins, shape, generator=self.generator)
+        td.set(keys.ACTION, action)
+        if self.logits:
+            td.set(keys.LOGITS, torch.nn.functional.one_hot(action, self.num_bins).float() * 3.0)
+        return td
+
+
+def _links(td) -> torch.Tensor:
+    return td.get(keys.ADJACENCY).clone()
+
+
+def _broken_start_links(env, policy, steps: int = 80) -> bool:
+    """Does any link of the start (from rest) break within ``steps`` steps of ``policy``?"""
+    td = env.reset()
+    assert td.get(keys.VELOCITIES).abs().max() == 0  # at rest: every link is protected
+    start_links = _links(td)
+    for _ in range(steps):
+        td = step_mdp(env.step(policy(td)), keep_other=True)
+        if (start_links & ~_links(td)).any():
+            return True
+    return False
+
+
+@pytest.mark.parametrize("start", ["disc", "line", "ring"])
+def test_no_link_of_the_start_ever_breaks_under_random_actions(start):
+    def env():
+        return RendezvousEnv(num_agents=12, batch_size=[16], seed=3, start=start)
+
+    assert _broken_start_links(env(), RandomPolicy(9, seed=4))  # the random walk alone splits them
+    assert not _broken_start_links(env(), ConnectivityShield(RandomPolicy(9, seed=4), env()))
+
+
+def test_two_agents_at_the_edge_may_close_in_but_not_part():
+    positions = torch.tensor([[[0.0, 0.0], [0.99, 0.0]]])
+    velocities = torch.zeros(1, 2, 2)
+    adjacency = torch.tensor([[[False, True], [True, False]]])
+    env = RendezvousEnv(num_agents=2, batch_size=[1])
+    allowed = link_keeping_actions(positions, velocities, adjacency, env.action_centres, **PARAMS)
+    centres = env.action_centres
+    away = int(torch.argmin(centres[:, 0]))  # agent 0 moving to -x
+    towards = int(torch.argmax(centres[:, 0]))
+    assert allowed[0, 0, 0] and allowed[0, 1, 0]  # hold
+    assert not allowed[0, 0, away] and allowed[0, 0, towards]
+    assert not allowed[0, 1, towards] and allowed[0, 1, away]  # mirrored for agent 1
+    # unlinked agents are free
+    free = link_keeping_actions(positions, velocities, torch.zeros_like(adjacency), centres, **PARAMS)
+    assert free.all()
+
+
+def test_a_moving_agent_must_brake_in_time():
+    """Far apart and moving apart fast: even "keep going" along the link is refused once the
+    braking points would part; hold stays allowed while the braking points are within d."""
+    positions = torch.tensor([[[0.0, 0.0], [0.5, 0.0]]])
+    speed = 0.8
+    velocities = torch.tensor([[[-speed, 0.0], [speed, 0.0]]])
+    b = braking_points(positions, velocities, dt=0.1, kd=3.0)
+    assert torch.allclose(b[0, 1, 0] - b[0, 0, 0], torch.tensor(0.5 + 2 * speed * 0.7 / 3.0))
+    env = RendezvousEnv(num_agents=2, batch_size=[1])
+    centres = env.action_centres
+    adjacency = torch.tensor([[[False, True], [True, False]]])
+    allowed = link_keeping_actions(positions, velocities, adjacency, centres, **PARAMS)
+    away = int(torch.argmin(centres[:, 0]))
+    assert not allowed[0, 0, away]
+    assert allowed[0, :, 0].all()
+
+
+def test_replacement_follows_the_logits_and_exploration():
+    env = RendezvousEnv(num_agents=2, batch_size=[1])
+    centres = env.action_centres
+    away = int(torch.argmin(centres[:, 0]))
+    second = int(torch.argmax(centres[:, 0]))
+
+    class Fixed(TensorDictModuleBase):
+        in_keys, out_keys = [keys.POSITIONS], [keys.ACTION, keys.LOGITS]
+
+        def forward(self, td):
+            logits = torch.zeros(1, 2, env.num_bins)
+            logits[..., away] = 5.0
+            logits[..., second] = 4.0
+            td.set(keys.LOGITS, logits)
+            td.set(keys.ACTION, torch.full((1, 2), away))
+            return td
+
+    td = TensorDict(
+        {keys.POSITIONS: torch.tensor([[[0.0, 0.0], [0.99, 0.0]]]), keys.VELOCITIES: torch.zeros(1, 2, 2),
+         keys.ADJACENCY: torch.tensor([[[False, True], [True, False]]])},
+        batch_size=[1],
+    )
+    shield = ConnectivityShield(Fixed(), env)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        action = shield(td.clone()).get(keys.ACTION)
+    assert action[0, 0] == second  # agent 0 may not move away: its next favourite
+    assert action[0, 1] == away  # agent 1 moving to -x closes in: kept
+    allowed = link_keeping_actions(td.get(keys.POSITIONS), td.get(keys.VELOCITIES), td.get(keys.ADJACENCY),
+                                   centres, **PARAMS)
+    torch.manual_seed(0)
+    with set_exploration_type(ExplorationType.RANDOM):
+        for _ in range(20):
+            action = shield(td.clone()).get(keys.ACTION)
+            assert allowed.gather(-1, action.unsqueeze(-1)).all()
+
+
+def test_shielded_names_resolve_and_bad_ones_are_refused():
+    env = RendezvousEnv(num_agents=5, batch_size=[2])
+    assert isinstance(resolve_policy("shield:centralized", env), ConnectivityShield)
+    for bad in ("shield:", "shield:shield:centralized"):
+        with pytest.raises(ValueError, match="shield:"):
+            resolve_policy(bad, env)
+    with pytest.raises(ValueError, match="unknown policy"):
+        resolve_policy("shield:nope", env)
+
+
+def test_the_learned_policy_behind_the_shield_through_evaluate():
+    """An elongated start that splits the shipped policy's swarms; behind the shield none
+    splits (CR at least as high), and the rows carry the shielded name."""
+    learned = "checkpoints/rendezvous_n25.pt"
+    rows = evaluate(task="rendezvous", policies=[learned, f"shield:{learned}"], agents=[40], trials=6,
+                    seed=1000, env_kwargs={"start": "rectangle"}, progress=False)
+    by_name = {row["policy"]: row for row in rows}
+    assert by_name[learned]["convergence_rate"] < 100
+    assert by_name[f"shield:{learned}"]["convergence_rate"] > by_name[learned]["convergence_rate"]
