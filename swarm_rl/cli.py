@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import inspect
 import sys
 from pathlib import Path
 
@@ -27,12 +26,10 @@ def _int_list(text: str) -> list[int]:
 
 def env_options(task: str, pairs: list[str]) -> dict:
     """``["eps=0.5", "horizon=300"]`` -> keyword arguments of the task's environment."""
-    from swarm_rl.envs import TASKS, SwarmEnv
+    from swarm_rl.envs import option_names
     from swarm_rl.options import parse_pairs
 
-    allowed = set(inspect.signature(TASKS[task].__init__).parameters)
-    allowed |= set(inspect.signature(SwarmEnv.__init__).parameters)
-    allowed -= {"self", "kwargs", "num_agents", "batch_size", "seed", "expert_labels"}
+    allowed = option_names(task) - {"num_agents", "batch_size", "seed", "expert_labels"}
     return parse_pairs(pairs, allowed=allowed, flag="--env", what=f"--env option for {task}")
 
 

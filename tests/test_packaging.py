@@ -48,7 +48,8 @@ def test_every_imported_distribution_is_declared():
     def names(requirements):
         return {re.split(r"[<>=!~\[ ]", d)[0].lower() for d in requirements}
 
-    core, vmas = names(project["dependencies"]), names(project["optional-dependencies"]["vmas"])
+    core = names(project["dependencies"])
+    extras = set().union(*(names(project["optional-dependencies"][extra]) for extra in ("vmas", "pettingzoo")))
     for path in (ROOT / "swarm_rl").rglob("*.py"):
         imported = set()
         for node in ast.walk(ast.parse(path.read_text())):
@@ -57,5 +58,5 @@ def test_every_imported_distribution_is_declared():
             elif isinstance(node, ast.ImportFrom) and node.level == 0:
                 imported.add(node.module.split(".")[0])
         third_party = imported - set(sys.stdlib_module_names) - {"swarm_rl"}
-        allowed = core | vmas if path.parent.name == "interop" else core  # extras only behind interop/
+        allowed = core | extras if path.parent.name == "interop" else core  # extras only behind interop/
         assert third_party <= allowed, (path, third_party - allowed)

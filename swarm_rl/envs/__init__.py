@@ -1,5 +1,7 @@
 """Batched TorchRL environments of the paper's two tasks."""
 
+import inspect
+
 from swarm_rl.envs import geometry  # noqa: F401  (imported first: the experts build on it)
 from swarm_rl.envs._base import SwarmEnv
 from swarm_rl.envs.particle_assignment import ParticleAssignmentEnv
@@ -16,5 +18,14 @@ def make_env(task: str, **kwargs) -> SwarmEnv:
     return TASKS[task](**kwargs)
 
 
+def option_names(task: str) -> set[str]:
+    """Every keyword argument the task's environment takes (its own and :class:`SwarmEnv`'s)."""
+    if task not in TASKS:
+        raise ValueError(f"task must be one of {sorted(TASKS)}, got {task!r}")
+    names = set(inspect.signature(TASKS[task].__init__).parameters)
+    names |= set(inspect.signature(SwarmEnv.__init__).parameters)
+    return names - {"self", "kwargs"}
+
+
 __all__ = ["SwarmEnv", "RendezvousEnv", "ParticleAssignmentEnv", "TASKS", "START_FAMILIES", "START_OPTIONS",
-           "make_env"]
+           "make_env", "option_names"]

@@ -9,6 +9,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
 from matplotlib.collections import EllipseCollection  # noqa: E402
@@ -51,6 +52,19 @@ def draw_frame(ax, frame, *, env, step: int | None = None) -> None:
     ax.set_aspect("equal")
     ax.set_title(title if step is None else f"t = {step}: {title}", fontsize=9)
     ax.tick_params(labelsize=7)
+
+
+def frame_image(frame, *, env, step: int | None = None) -> np.ndarray:
+    """env 0 of one frame as an RGB image [H, W, 3] uint8 (a PettingZoo ``render()``)."""
+    fig, ax = plt.subplots(figsize=(4, 4), dpi=80)
+    x0, x1, y0, y1 = _limits([frame])
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    draw_frame(ax, frame, env=env, step=step)
+    fig.canvas.draw()
+    image = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    plt.close(fig)
+    return image
 
 
 def save_animation(frames, path: str | Path, *, env, fps: int = 8) -> Path:
