@@ -96,6 +96,12 @@ class OnboardAgent:
                 blocks.append(torch.bincount(target_bins[seen & group], minlength=self.p))
         return torch.cat(blocks).float()
 
+    def observed(self, observation: torch.Tensor, neighbour_bins: torch.Tensor) -> torch.Tensor:
+        """Step 1 done by a simulator that bins for the robot (``examples/pettingzoo_agent.py``):
+        observation [obs_dim], neighbour_bins [K] (bin of robot j, P where unseen) -> observation"""
+        self.bins = {j: int(b) for j, b in enumerate(neighbour_bins.tolist()) if b < self.p}
+        return observation
+
     def act(self, observation: torch.Tensor) -> tuple[int, torch.Tensor]:
         """-> the most likely action and its waypoint relative to the robot [2]"""
         probs, self.outflow = self.program(observation, self.inflow)  # [P], [P, n]
