@@ -17,7 +17,11 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test  # noqa: E402
 
 from swarm_rl.evaluation.policies import load_learned_policy  # noqa: E402
 from swarm_rl.export import export_agent  # noqa: E402
+from gymnasium import spaces  # noqa: E402
+from torchrl.data import Binary, Bounded, Categorical, OneHot, Unbounded  # noqa: E402
+
 from swarm_rl.interop.pettingzoo import parallel_env  # noqa: E402
+from swarm_rl.interop.spaces import agent_space, per_agent  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TASKS = ["rendezvous", "particle_assignment"]
@@ -31,21 +35,59 @@ def _example():
     return module
 
 
+@pytest.mark.parametrize("spec, expected", [
+    (Binary(n=4, shape=(3, 4), dtype=torch.bool), spaces.MultiBinary(4)),
+    (Categorical(10, shape=(3, 4)), spaces.MultiDiscrete(np.full(4, 10))),
+    (Categorical(9, shape=(3,)), spaces.Discrete(9)),
+    (Bounded(0, 5, shape=(3, 9), dtype=torch.float32), spaces.Box(0, 5, (9,), np.float32)),
+    (Unbounded(shape=(3, 2), dtype=torch.float32), spaces.Box(-np.inf, np.inf, (2,), np.float32)),
+    (Unbounded(shape=(3, 1), dtype=torch.int64),
+     spaces.Box(np.iinfo(np.int64).min, np.iinfo(np.int64).max, (1,), np.int64)),
+])
+def test_agent_space_is_one_agents_share_of_the_spec(spec, expected):
+    space = agent_space(spec, "entry")
+    assert space == expected
+    values = per_agent(spec.rand(), space)  # [3, ...] -> 3 values of one agent each
+    assert len(values) == 3 and all(space.contains(v) for v in values)
+
+
+@pytest.mark.parametrize("spec, message", [
+    (Bounded(torch.zeros(3, 2), torch.arange(1.0, 7.0).view(3, 2), shape=(3, 2)), "'entry': the agents' bounds differ"),
+    (OneHot(4, shape=(3, 4)), "'entry': no gymnasium space for a OneHot spec"),
+])
+def test_agent_space_names_a_spec_it_cannot_convert(spec, message):
+    with pytest.raises(TypeError, match=message):
+        agent_space(spec, "entry")
+
+
 def _random_actions(env, generator: np.random.Generator) -> dict:
     return {agent: np.int64(generator.integers(env.action_space(agent).n)) for agent in env.agents}
 
 
 @pytest.mark.parametrize("task", TASKS)
 def test_pettingzoo_parallel_api_test_passes_without_warnings(task):
-    env = parallel_env(task=task, num_agents=K, horizon=30)
+    env = parallel_env(task=task, num_agents=K)  # random actions: truncated at the horizon, 500 steps
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the API test reports its softer findings as warnings
-        parallel_api_test(env, num_cycles=100)
+        parallel_api_test(env)
 
 
 @pytest.mark.parametrize("task", TASKS)
 def test_pettingzoo_parallel_seed_test_passes(task):
-    parallel_seed_test(lambda: parallel_env(task=task, num_agents=K, horizon=30))
+    parallel_seed_test(lambda: parallel_env(task=task, num_agents=K))
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_the_aec_conversion_passes_pettingzoo_api_and_seed_tests(task):
+    from pettingzoo.test import api_test, seed_test
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        # an agent that sees nobody observes zero counts: a real observation, not a bug
+        warnings.filterwarnings("ignore", message="Observation numpy array is all zeros")
+        api_test(parallel_to_aec(parallel_env(task=task, num_agents=K, horizon=50)), num_cycles=200)
+    seed_test(lambda: parallel_to_aec(parallel_env(task=task, num_agents=K, horizon=50)), num_cycles=50)
 
 
 def test_seed_test_fails_for_an_env_whose_reset_ignores_the_seed():
@@ -80,6 +122,7 @@ def test_observations_are_the_env_rows_and_lie_in_their_spaces(task):
         assert list(rewards.values()) == td.get(("next", *keys.REWARD))[0, :, 0].tolist()
         td = step_mdp(td)
     assert env.observation_space("agent_0")["observation"].shape == (reference.observation_dim,)
+    assert env.observation_space("agent_0")["observation"] is not env.observation_space("agent_1")["observation"]
     assert env.action_space("agent_4").n == reference.num_bins
 
 

@@ -71,9 +71,11 @@ class SwarmParallelEnv(ParallelEnv):
         self.possible_agents = [f"agent_{j}" for j in range(env.num_agents)]
         self.agents: list[str] = []
         spec = env.full_observation_spec_unbatched
-        per_agent_specs = {name: s for name, s in spec[keys.AGENTS].items() if (keys.AGENTS, name) not in LABELS}
-        self._obs_spaces = {name: agent_space(s, name) for name, s in per_agent_specs.items()}
-        self.observation_spaces = {a: spaces.Dict(dict(self._obs_spaces)) for a in self.possible_agents}
+        entries = {name: s for name, s in spec[keys.AGENTS].items() if (keys.AGENTS, name) not in LABELS}
+        self.observation_spaces = {  # one object per agent, each seeded on its own
+            a: spaces.Dict({name: agent_space(s, name) for name, s in entries.items()}) for a in self.possible_agents
+        }
+        self._obs_spaces = dict(self.observation_spaces[self.possible_agents[0]].spaces)  # dtypes of the entries
         self.action_spaces = {a: agent_space(env.full_action_spec_unbatched[keys.ACTION], "action")
                               for a in self.possible_agents}
         self._labels = {key[1]: agent_space(spec[key], key[1]) for key in LABELS if key in spec.keys(True)}
@@ -134,14 +136,17 @@ class SwarmParallelEnv(ParallelEnv):
             chosen.append(int(actions[agent]))
         return torch.tensor([chosen], dtype=torch.int64, device=self.env.device)
 
+    def _rows(self, entries: dict[str, spaces.Space]) -> list[dict[str, Any]]:
+        """Per-agent entries of the last output -> K dicts {name: that agent's value}."""
+        rows = {name: per_agent(self._td.get((keys.AGENTS, name))[0], space) for name, space in entries.items()}
+        return [{name: rows[name][j] for name in rows} for j in range(self.env.num_agents)]
+
     def _observations(self) -> dict[str, dict[str, np.ndarray]]:
-        rows = {name: per_agent(self._td.get((keys.AGENTS, name))[0], space) for name, space in self._obs_spaces.items()}
-        return {a: {name: rows[name][j] for name in rows} for j, a in enumerate(self.possible_agents)}
+        return dict(zip(self.possible_agents, self._rows(self._obs_spaces)))
 
     def _infos(self) -> dict[str, dict[str, Any]]:
         metrics = {name: self._td.get(name).item() for name in self._metrics}
-        labels = {name: per_agent(self._td.get((keys.AGENTS, name))[0], space) for name, space in self._labels.items()}
-        return {a: {**metrics, **{name: labels[name][j] for name in labels}} for j, a in enumerate(self.possible_agents)}
+        return {a: {**metrics, **labels} for a, labels in zip(self.possible_agents, self._rows(self._labels))}
 
     # ----- state and rendering -----------------------------------------------------
     def state(self) -> np.ndarray:

@@ -24,8 +24,10 @@ def numpy_dtype(dtype: torch.dtype) -> np.dtype:
 
 
 def _unbounded_box(shape: tuple[int, ...], dtype: np.dtype) -> spaces.Box:
-    limits = np.iinfo(dtype) if np.issubdtype(dtype, np.integer) else np.finfo(dtype)
-    low, high = (limits.min, limits.max) if np.issubdtype(dtype, np.integer) else (-np.inf, np.inf)
+    if np.issubdtype(dtype, np.integer):
+        low, high = np.iinfo(dtype).min, np.iinfo(dtype).max
+    else:
+        low, high = -np.inf, np.inf
     return spaces.Box(low=low, high=high, shape=shape, dtype=dtype)
 
 
@@ -34,7 +36,7 @@ def agent_space(spec: TensorSpec, name: str) -> spaces.Space:
     key) goes into the error for a spec type without a gymnasium counterpart."""
     rest = tuple(spec.shape[1:])
     if isinstance(spec, Binary):  # before Categorical: Binary is one
-        return spaces.MultiBinary(list(rest))
+        return spaces.MultiBinary(rest[0] if len(rest) == 1 else list(rest))
     if isinstance(spec, Categorical):
         n = spec.space.n
         return spaces.Discrete(n) if not rest else spaces.MultiDiscrete(np.full(rest, n, dtype=np.int64))
