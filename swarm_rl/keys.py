@@ -11,6 +11,7 @@ AGENTS = "agents"
 OBSERVATION = (AGENTS, "observation")  # [*B, K, P] bin counts (PA: [*B, K, 3P])
 ACTION = (AGENTS, "action")  # [*B, K] index of the chosen action centre
 EXPERT_ACTION = (AGENTS, "expert_action")  # [*B, K] the centralized expert's label
+EXPERT_TARGET = (AGENTS, "expert_target")  # [*B, K] int64 target of each agent in the expert's assignment
 ADJACENCY = (AGENTS, "adjacency")  # [*B, K, K] bool, i sees j
 NEIGHBOUR_BINS = (AGENTS, "neighbour_bins")  # [*B, K, K] bin of j in i's view, P = none
 MESSAGE = (AGENTS, "message")  # recurrent message state (primed by the policy)
@@ -26,6 +27,7 @@ STATE = "state"
 POSITIONS = (STATE, "positions")  # [*B, K, 2]
 VELOCITIES = (STATE, "velocities")  # [*B, K, 2]
 TARGETS = (STATE, "targets")  # [*B, K, 2] (particle assignment only)
+EXPERT_PRICES = "expert_prices"  # [*B, K] target prices of the expert's assignment (its warm start)
 
 # Episode bookkeeping and metrics.
 STEP_COUNT = "step_count"  # [*B, 1] steps taken since the last reset

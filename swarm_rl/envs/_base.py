@@ -150,6 +150,16 @@ class SwarmEnv(EnvBase):
     def _expert(self, state: TensorDict, failed: torch.Tensor | None = None) -> torch.Tensor:
         raise NotImplementedError
 
+    def _expert_entries(self, state: TensorDict, failed: torch.Tensor | None, previous: TensorDict | None) -> dict:
+        """The expert's entries of the output by key: its label [n, K] and, for an expert
+        that warm-starts from its last plan, that plan (read back from ``previous``, the
+        output the states were stepped from; ``None`` at a reset)."""
+        return {keys.EXPERT_ACTION: self._expert(state, failed)}
+
+    def _expert_plan_specs(self) -> dict:
+        """Unbatched specs, by key, of the plan entries of :meth:`_expert_entries`."""
+        return {}
+
     def _reward(self, state: TensorDict, obs: dict, terminated: torch.Tensor, previous: TensorDict | None) -> torch.Tensor:
         """[n, 1] team reward of arriving in ``state`` (metrics ``obs``) from the output
         ``previous`` (``None`` at a reset, where the reward is never emitted)."""
@@ -181,13 +191,16 @@ class SwarmEnv(EnvBase):
         if self.expert_labels:
             agents["expert_action"] = Categorical(p, shape=(k,), dtype=torch.int64)
         state = {name: Unbounded(shape=(k, 2), dtype=torch.float32) for name in self._state_keys()}
-        self.full_observation_spec_unbatched = Composite(
+        observation = Composite(
             agents=Composite(agents, shape=(k,)),
             state=Composite(state),
             step_count=Unbounded(shape=(1,), dtype=torch.int64),
             **({keys.GOAL_STEPS: Unbounded(shape=(1,), dtype=torch.int64)} if self.goal_hold else {}),
             **self._extra_specs(),
         )
+        for key, spec in (self._expert_plan_specs() if self.expert_labels else {}).items():
+            observation[key] = spec
+        self.full_observation_spec_unbatched = observation
         self.full_action_spec_unbatched = Composite(
             agents=Composite(action=Categorical(p, shape=(k,), dtype=torch.int64), shape=(k,))
         )
@@ -316,9 +329,7 @@ class SwarmEnv(EnvBase):
         k = self.num_agents
         agents = {name: obs.pop(name) for name in ("observation", "adjacency", "neighbour_bins")}
         agents["reward"] = self._reward(state, obs, terminated, previous).unsqueeze(-2).expand(-1, k, 1)
-        if self.expert_labels:
-            agents["expert_action"] = self._expert(state, failed)
-        return TensorDict(
+        out = TensorDict(
             {
                 keys.AGENTS: TensorDict(agents, batch_size=[*state.batch_size, k], device=self.device),
                 keys.STATE: state.select(*self._state_keys()),
@@ -331,3 +342,7 @@ class SwarmEnv(EnvBase):
             batch_size=state.batch_size,
             device=self.device,
         )
+        if self.expert_labels:
+            for key, value in self._expert_entries(state, failed, previous).items():
+                out.set(key, value)
+        return out

@@ -6,15 +6,16 @@ import math
 
 import torch
 from tensordict import TensorDict
-from torchrl.data import Unbounded
+from torchrl.data import Categorical, Unbounded
 
+from swarm_rl import keys
 from swarm_rl.envs._base import SwarmEnv
 from swarm_rl.envs.checks import non_negative, positive
 from swarm_rl.envs.dynamics import pd_control, repulsion
 from swarm_rl.envs.geometry import is_connected, pairwise_squared_distances, visibility, visible_bins
 from swarm_rl.envs.rewards import assignment_reward
 from swarm_rl.envs.starts import sample_disc
-from swarm_rl.experts.laws import assignment_expert
+from swarm_rl.experts.laws import warm_assignment_expert
 
 
 class ParticleAssignmentEnv(SwarmEnv):
@@ -132,5 +133,21 @@ class ParticleAssignmentEnv(SwarmEnv):
             collision_weight=self.collision_penalty, collision_radius=self.collision_radius,
         )
 
-    def _expert(self, state: TensorDict, failed: torch.Tensor | None = None) -> torch.Tensor:
-        return assignment_expert(state["positions"], state["targets"], self.action_centres)
+    def _expert_entries(self, state: TensorDict, failed: torch.Tensor | None, previous: TensorDict | None) -> dict:
+        """The bottleneck expert's label, warm-started from the plan (assignment and target
+        prices) in ``previous``; a reset starts cold (``-1`` is no plan)."""
+        k = self.num_agents
+        if previous is None:
+            plan = torch.full((len(state), k), -1, dtype=torch.int64, device=self.device)
+            prices = torch.zeros(len(state), k, device=self.device)
+        else:
+            plan, prices = previous[keys.EXPERT_TARGET], previous[keys.EXPERT_PRICES]
+        label, plan, prices = warm_assignment_expert(
+            state["positions"], state["targets"], self.action_centres, previous=plan, prices=prices
+        )
+        return {keys.EXPERT_ACTION: label, keys.EXPERT_TARGET: plan, keys.EXPERT_PRICES: prices}
+
+    def _expert_plan_specs(self) -> dict:
+        k = self.num_agents
+        return {keys.EXPERT_TARGET: Categorical(k, shape=(k,), dtype=torch.int64),
+                keys.EXPERT_PRICES: Unbounded(shape=(k,), dtype=torch.float32)}

@@ -2,11 +2,13 @@
 
 import swarm_rl.envs  # noqa: F401  (the environments label with these experts: load them first)
 from swarm_rl.experts.assignment import bottleneck_assignment
+from swarm_rl.experts.assignment_warm import warm_bottleneck_assignment
 from swarm_rl.experts.laws import (
     assignment_expert,
     averaging_law,
     circumcenter_law,
     rendezvous_expert,
+    warm_assignment_expert,
 )
 from swarm_rl.experts.policies import POLICIES, LawPolicy, make_policy
 from swarm_rl.experts.sec import smallest_enclosing_circle
@@ -14,8 +16,10 @@ from swarm_rl.experts.sec import smallest_enclosing_circle
 __all__ = [
     "smallest_enclosing_circle",
     "bottleneck_assignment",
+    "warm_bottleneck_assignment",
     "rendezvous_expert",
     "assignment_expert",
+    "warm_assignment_expert",
     "circumcenter_law",
     "averaging_law",
     "LawPolicy",

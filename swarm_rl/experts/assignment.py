@@ -42,6 +42,18 @@ def bottleneck_assignment_numpy(cost: np.ndarray) -> np.ndarray:
     return assignment
 
 
+def checked_cost_shape(cost: torch.Tensor) -> tuple[int, int]:
+    """(K, M) of a finite [*B, K, M] cost with K <= M; a ValueError naming the problem otherwise."""
+    if cost.ndim < 2:
+        raise ValueError(f"cost must have shape [..., K, M], got {tuple(cost.shape)}")
+    k, m = cost.shape[-2:]
+    if k > m:
+        raise ValueError(f"cost has more agents ({k}) than targets ({m})")
+    if not torch.isfinite(cost).all():
+        raise ValueError("cost contains NaN or inf")
+    return k, m
+
+
 def bottleneck_assignment(cost: torch.Tensor) -> torch.Tensor:
     """Minimax assignment of agents to targets, batched over leading dimensions.
 
@@ -51,13 +63,8 @@ def bottleneck_assignment(cost: torch.Tensor) -> torch.Tensor:
     Returns:
         [*B, K] int64, the target of each agent; targets are distinct within a set.
     """
-    if cost.ndim < 2:
-        raise ValueError(f"cost must have shape [..., K, M], got {tuple(cost.shape)}")
-    k, m = cost.shape[-2:]
-    if k > m:
-        raise ValueError(f"cost has more agents ({k}) than targets ({m})")
-    if not torch.isfinite(cost).all():
-        raise ValueError("cost contains NaN or inf")
+    k, m = checked_cost_shape(cost)
     flat = cost.detach().reshape(-1, k, m).cpu().double().numpy()
     out = np.stack([bottleneck_assignment_numpy(c) for c in flat]) if k else np.zeros((len(flat), 0))
     return torch.from_numpy(out).long().reshape(cost.shape[:-1]).to(cost.device)
+
