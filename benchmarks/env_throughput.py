@@ -16,7 +16,7 @@ import resource
 import time
 
 
-def _measure(task: str, k: int, b: int, labels: bool, seconds: float, queue) -> None:
+def _measure(task: str, k: int, b: int, labels: bool, seconds: float, queue, cold_expert: bool = False) -> None:
     import torch
 
     torch.set_num_threads(1)
@@ -24,6 +24,11 @@ def _measure(task: str, k: int, b: int, labels: bool, seconds: float, queue) -> 
     from swarm_rl.envs import make_env
 
     env = make_env(task, num_agents=k, batch_size=[b], seed=0, expert_labels=labels)
+    if cold_expert:  # the expert as it was before its warm start: one cold solve per swarm and step
+        from swarm_rl.experts.laws import assignment_expert
+
+        env._expert_entries = lambda state, failed, previous: {
+            keys.EXPERT_ACTION: assignment_expert(state["positions"], state["targets"], env.action_centres)}
     gen = torch.Generator().manual_seed(0)
     td = env.reset()
 
@@ -43,10 +48,10 @@ def _measure(task: str, k: int, b: int, labels: bool, seconds: float, queue) -> 
                "ms_per_step": 1e3 * elapsed / steps, "peak_rss_mib": rss_mib})
 
 
-def measure(task: str, k: int, b: int, labels: bool, seconds: float) -> dict:
+def measure(task: str, k: int, b: int, labels: bool, seconds: float, cold_expert: bool = False) -> dict:
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
-    proc = ctx.Process(target=_measure, args=(task, k, b, labels, seconds, queue))
+    proc = ctx.Process(target=_measure, args=(task, k, b, labels, seconds, queue, cold_expert))
     proc.start()
     result = queue.get()
     proc.join()

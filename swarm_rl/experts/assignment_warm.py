@@ -18,7 +18,8 @@ exactly:
    reduced costs of the optimal pairs are about zero and the shortest augmenting paths are
    short (measured: 0.3 against 1.3 ms at K = 100, about 0.15 against 2-3 s at K = 1000).
    The prices are then refreshed by ``PRICE_SWEEPS`` Bellman-Ford sweeps of the dual
-   (``price[j] = min_i cost[i, j] - (cost[i, a[i]] - price[a[i]])``), batched over swarms.
+   (``price[j] = min_i cost[i, j] - (cost[i, a[i]] - price[a[i]])``), batched over swarms
+   (``COLD_PRICE_SWEEPS`` after a cold solve).
 
 Which assignment comes out: the bottleneck value is always the cold solver's (both pick
 it with exact comparisons among the costs), and so is the least total cost. Where that
@@ -39,6 +40,7 @@ from scipy.optimize import linear_sum_assignment
 from swarm_rl.experts.assignment import bottleneck_assignment_numpy, checked_cost_shape
 
 PRICE_SWEEPS = 4  # Bellman-Ford sweeps of the prices per step (a warm start only, any count is exact)
+COLD_PRICE_SWEEPS = 64  # after a cold solve, whose prices start from zero
 
 
 def is_permutation(assignment: np.ndarray) -> np.ndarray:
@@ -106,7 +108,10 @@ def refresh_prices(allowed: np.ndarray, assignment: np.ndarray, prices: np.ndarr
     held = np.take_along_axis(allowed, assignment[:, :, None], 2)[..., 0]  # [B, K]
     for _ in range(sweeps):
         profit = held - np.take_along_axis(prices, assignment, 1)  # [B, K] per agent
-        prices = np.minimum(prices, (allowed - profit[:, :, None]).min(1))
+        lowered = np.minimum(prices, (allowed - profit[:, :, None]).min(1))
+        if np.array_equal(lowered, prices):  # converged: the exact prices of this assignment
+            break
+        prices = lowered
     return prices - prices.max(-1, keepdims=True)
 
 
@@ -135,7 +140,11 @@ def warm_bottleneck_assignment_numpy(
     reduced -= reduced.min(2, keepdims=True)
     for s in warm.nonzero()[0]:
         assignment[s] = linear_sum_assignment(reduced[s])[1]
-    return assignment, refresh_prices(allowed, assignment, prices, PRICE_SWEEPS)
+    prices = refresh_prices(allowed, assignment, prices, PRICE_SWEEPS)
+    cold = ~warm
+    if cold.any():
+        prices[cold] = refresh_prices(allowed[cold], assignment[cold], prices[cold], COLD_PRICE_SWEEPS)
+    return assignment, prices
 
 
 def warm_bottleneck_assignment(

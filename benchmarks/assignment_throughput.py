@@ -1,0 +1,55 @@
+"""Labelled particle assignment: the warm-started expert against the cold one, side by side.
+
+Agent-steps per second of ``ParticleAssignmentEnv`` with random actions through
+``step_and_maybe_reset`` (one torch thread, each run in a fresh process, as in
+``env_throughput.py``), for three experts in one run: no labels, the cold exact solver
+(one full bottleneck solve per swarm and step, the expert before its warm start), and the
+warm-started exact solver (:mod:`swarm_rl.experts.assignment_warm`, the env's expert).
+
+    python benchmarks/assignment_throughput.py                 # K = 100, B = 32 and K = 1000, B = 1
+    python benchmarks/assignment_throughput.py --points 100x32 --seconds 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+from env_throughput import measure
+
+
+def _points(text: str) -> list[tuple[int, int]]:
+    try:
+        return [tuple(int(v) for v in point.split("x")) for point in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--points must look like 100x32,1000x1, got {text!r}") from None
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--points", type=_points, default=[(100, 32), (1000, 1)], help="KxB,KxB,...")
+    parser.add_argument("--seconds", type=float, default=5.0, help="timed duration per run (at least 5 steps)")
+    args = parser.parse_args()
+
+    print(f"machine: {platform.machine()}, {platform.processor() or 'unknown cpu'}, python "
+          f"{platform.python_version()}, 1 torch thread, load average {os.getloadavg()[0]:.1f} at start")
+    print("| K | B | expert | agent-steps/s | ms/step | warm / cold |")
+    print("|---:|---:|---|---:|---:|---:|")
+    start = time.time()
+    for k, b in args.points:
+        runs = {
+            "none (no labels)": measure("particle_assignment", k, b, False, args.seconds),
+            "cold exact": measure("particle_assignment", k, b, True, args.seconds, cold_expert=True),
+            "warm exact": measure("particle_assignment", k, b, True, args.seconds),
+        }
+        cold = runs["cold exact"]["agent_steps_per_s"]
+        for name, r in runs.items():
+            ratio = f"{r['agent_steps_per_s'] / cold:.1f}x" if name == "warm exact" else ""
+            print(f"| {k} | {b} | {name} | {r['agent_steps_per_s']:,.0f} | {r['ms_per_step']:.2f} | {ratio} |", flush=True)
+    print(f"wall time {time.time() - start:.0f} s, load average {os.getloadavg()[0]:.1f} at the end")
+
+
+if __name__ == "__main__":
+    main()
