@@ -560,6 +560,17 @@ def test_warm_bottleneck_is_optimal_from_any_start_with_ties(k):
             assert_optimal_assignment(cost, assignment)
 
 
+@settings(max_examples=80, deadline=None)
+@given(st.integers(1, 6).flatmap(lambda k: st.tuples(
+    st.lists(st.lists(st.integers(0, 3), min_size=k, max_size=k), min_size=k, max_size=k),
+    st.permutations(range(k)),
+)))
+def test_warm_bottleneck_random_ties_and_starts_match_oracle(case):
+    cost, previous = np.asarray(case[0], dtype=np.float64), torch.tensor(case[1])
+    out, _ = warm_bottleneck_assignment(torch.from_numpy(cost), previous, torch.zeros(len(previous)))
+    assert_optimal_assignment(cost, out.numpy())
+
+
 @pytest.mark.parametrize("k", [4, 7, 23])
 def test_warm_bottleneck_equals_cold_from_any_start(k):
     # Continuous costs: the least-total bottleneck assignment is unique, so equal assignments.
