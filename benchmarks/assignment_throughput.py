@@ -47,7 +47,8 @@ def main() -> None:
         cold = runs["cold exact"]["agent_steps_per_s"]
         for name, r in runs.items():
             ratio = f"{r['agent_steps_per_s'] / cold:.1f}x" if name == "warm exact" else ""
-            print(f"| {k} | {b} | {name} | {r['agent_steps_per_s']:,.0f} | {r['ms_per_step']:.2f} | {ratio} |", flush=True)
+            print(f"| {k} | {b} | {name} | {r['agent_steps_per_s']:,.0f} | {r['ms_per_step']:.2f} | {ratio} |",
+                  flush=True)
     print(f"wall time {time.time() - start:.0f} s, load average {os.getloadavg()[0]:.1f} at the end")
 
 

@@ -26,8 +26,8 @@ exactly:
    (``COLD_PRICE_SWEEPS`` after a cold solve).
 
 Which assignment comes out: the bottleneck value is always the cold solver's (both pick
-it with exact comparisons among the costs), and so is the least total cost. Where that
-least total is reached by one assignment only, which holds with probability 1 for agents
+it with exact comparisons among the costs), and so is the least total cost (to rounding).
+Where that least total is reached by one assignment only, which holds with probability 1 for agents
 and targets at continuous positions (every seeded rollout tested), the assignment is the
 cold solver's too. Where several assignments tie exactly (e.g. integer costs), scipy's
 choice among them is an artefact of its augmentation order on the matrix it is given, not
