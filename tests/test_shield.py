@@ -149,3 +149,24 @@ def test_the_learned_policy_behind_the_shield_through_evaluate():
     by_name = {row["policy"]: row for row in rows}
     assert by_name[learned]["convergence_rate"] < 100
     assert by_name[f"shield:{learned}"]["convergence_rate"] > by_name[learned]["convergence_rate"]
+
+
+def test_neighbour_lists_give_the_adjacency_answer():
+    """The sparse layout (neighbour lists padded with K) allows exactly what the dense
+    adjacency allows."""
+    gen = torch.Generator().manual_seed(0)
+    positions = torch.rand(3, 15, 2, generator=gen) * 3
+    velocities = (torch.rand(3, 15, 2, generator=gen) - 0.5) * 1.2
+    adjacency = (positions.unsqueeze(-2) - positions.unsqueeze(-3)).square().sum(-1) <= 1.0
+    adjacency.diagonal(dim1=-2, dim2=-1).fill_(False)
+    width = int(adjacency.sum(-1).max())
+    lists = torch.full((3, 15, width), 15)
+    for b in range(3):
+        for i in range(15):
+            seen = adjacency[b, i].nonzero().squeeze(-1)
+            lists[b, i, : len(seen)] = seen
+    centres = RendezvousEnv(num_agents=2, batch_size=[1]).action_centres
+    dense = link_keeping_actions(positions, velocities, adjacency, centres, **PARAMS)
+    sparse = link_keeping_actions(positions, velocities, lists, centres, **PARAMS)
+    assert torch.equal(dense, sparse)
+    assert not dense.all()  # some action is refused somewhere: the comparison means something

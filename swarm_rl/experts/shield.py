@@ -43,10 +43,25 @@ def braking_points(positions: torch.Tensor, velocities: torch.Tensor, *, dt: flo
     return positions + velocities * ((1.0 - kd * dt) / kd)
 
 
+def graph_pairs(graph: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The visible pairs of a batch of swarms as flat ``(batch * K + i, batch * K + j)``
+    indices, from either graph layout: an adjacency [*B, K, K] bool or neighbour lists
+    [*B, K, D] int64 padded with ``K`` (:mod:`swarm_rl.envs.neighbours`)."""
+    k = graph.shape[-2]
+    if graph.dtype == torch.bool:
+        n, i, j = graph.reshape(-1, k, graph.shape[-1]).nonzero(as_tuple=True)
+    else:
+        lists = graph.reshape(-1, k, graph.shape[-1])
+        n, i, d = (lists < k).nonzero(as_tuple=True)
+        j = lists[n, i, d]
+    keep = i != j
+    return (n * k + i)[keep], (n * k + j)[keep]
+
+
 def link_keeping_actions(
     positions: torch.Tensor,
     velocities: torch.Tensor,
-    adjacency: torch.Tensor,
+    graph: torch.Tensor,
     centres: torch.Tensor,
     *,
     d_lim: float,
@@ -59,35 +74,35 @@ def link_keeping_actions(
     """[*B, K, P] bool: the actions with which no agent can break a protected link
     (module docstring). "Hold" (the zero action centre) is always allowed.
 
-    positions, velocities [*B, K, 2]; adjacency [*B, K, K] bool (``i`` sees ``j``);
-    centres [P, 2] the waypoint offsets of the actions.
+    positions, velocities [*B, K, 2]; graph: who sees whom, an adjacency [*B, K, K] bool or
+    neighbour lists [*B, K, D] (:func:`graph_pairs`); centres [P, 2] the waypoint offsets of
+    the actions. Work and memory grow with the number of visible pairs, not ``K^2``.
     """
     batch, k, p = positions.shape[:-2], positions.shape[-2], centres.shape[0]
-    s = positions.reshape(-1, k, 2)
-    v = velocities.reshape(-1, k, 2)
+    s = positions.reshape(-1, 2)
+    v = velocities.reshape(-1, 2)
     offsets = centres.to(s.dtype).to(s.device)
 
-    force = clip_norm(pd_control(offsets, v.unsqueeze(-2), kp=kp, kd=kd), u_max)  # [N, K, P, 2]
+    force = clip_norm(pd_control(offsets, v.unsqueeze(-2), kp=kp, kd=kd), u_max)  # [N K, P, 2]
     s1, v1 = double_integrator(s.unsqueeze(-2), v.unsqueeze(-2), force, dt=dt)
     b1 = braking_points(s1, v1, dt=dt, kd=kd)
     hold = safe_norm(offsets) == 0  # [P]
     s_hold, _ = double_integrator(s, v, clip_norm(pd_control(torch.zeros_like(v), v, kp=kp, kd=kd), u_max), dt=dt)
     b0 = braking_points(s, v, dt=dt, kd=kd)
 
-    # protected links as an edge list (n, i, j): seen, and braking points within d_lim
-    brake_d2 = (b0.unsqueeze(-2) - b0.unsqueeze(-3)).square().sum(-1)
-    protected = adjacency.reshape(-1, k, k) & (brake_d2 <= d_lim * d_lim)
-    protected.diagonal(dim1=-2, dim2=-1).fill_(False)
-    n, i, j = protected.nonzero(as_tuple=True)
+    # protected links: seen, and braking points within d_lim
+    i, j = graph_pairs(graph)
+    near = (b0[i] - b0[j]).square().sum(-1) <= d_lim * d_lim
+    i, j = i[near], j[near]
 
     half = 0.5 * d_lim
-    mid_s = 0.5 * (s_hold[n, i] + s_hold[n, j])  # [E, 2]
-    mid_b = 0.5 * (b0[n, i] + b0[n, j])
+    mid_s = 0.5 * (s_hold[i] + s_hold[j])  # [E, 2]
+    mid_b = 0.5 * (b0[i] + b0[j])
     excess = torch.maximum(
-        safe_norm(s1[n, i] - mid_s.unsqueeze(-2)), safe_norm(b1[n, i] - mid_b.unsqueeze(-2))
+        safe_norm(s1[i] - mid_s.unsqueeze(-2)), safe_norm(b1[i] - mid_b.unsqueeze(-2))
     ) - half  # [E, P]
-    worst = torch.full((s.shape[0] * k, p), -torch.inf, dtype=s.dtype, device=s.device)
-    worst.scatter_reduce_(0, (n * k + i).unsqueeze(-1).expand_as(excess), excess, "amax")
+    worst = torch.full((s.shape[0], p), -torch.inf, dtype=s.dtype, device=s.device)
+    worst.scatter_reduce_(0, i.unsqueeze(-1).expand_as(excess), excess, "amax")
     allowed = (worst <= tol) | hold
     return allowed.reshape(*batch, k, p)
 
