@@ -1,4 +1,4 @@
-"""Command line: ``swarm-rl train``, ``evaluate``, ``render``, ``export`` and ``reproduce``."""
+"""Command line: ``swarm-rl train``, ``sweep``, ``evaluate``, ``render``, ``export`` and ``reproduce``."""
 
 from __future__ import annotations
 
@@ -57,6 +57,21 @@ def build_parser() -> argparse.ArgumentParser:
                     help="continue the run in logger.out_dir from its last checkpoint")
     tr.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
+    sw = sub.add_parser("sweep", help="train every run of a sweep config (e.g. seeds x message sizes x tasks) "
+                        "in processes on this machine or as Ray tasks on a cluster; a rerun skips finished "
+                        "runs and resumes interrupted ones")
+    sw.add_argument("config", type=Path, help="sweep config (YAML with axes and optional base, overrides, name; "
+                    "e.g. swarm_rl/configs/sweeps/comm_size.yaml)")
+    sw.add_argument("--out", type=Path, help="folder of the run folders and summary.csv (default runs/<config name>)")
+    sw.add_argument("--backend", choices=["local", "ray"], default="local",
+                    help="local: a process pool on this machine (default); ray: one Ray task per run")
+    sw.add_argument("--jobs", type=int, help="local backend: processes at once (default: all cores)")
+    sw.add_argument("--address", help="ray backend: the cluster to join (default: RAY_ADDRESS, else a new "
+                    "Ray on this machine)")
+    sw.add_argument("--retries", type=int, default=3,
+                    help="ray backend: times a run whose worker died is retried, resuming (default 3)")
+    sw.add_argument("--dry-run", action="store_true", help="list each run's folder, state and overrides; train nothing")
+
     ev = sub.add_parser("evaluate", help="compare policies across swarm sizes")
     _common(ev)
     ev.add_argument("--policies", help="comma-separated policy names "
@@ -110,12 +125,31 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _train(args) -> None:
-    from swarm_rl.trainers import dagger, finetune_ppo
+    from swarm_rl.trainers import train
     from swarm_rl.trainers.config import load_config
 
-    cfg = load_config(args.overrides)
-    trainer = finetune_ppo if cfg.stage == "finetune" else dagger
-    trainer.train(cfg, resume=args.resume, progress=not args.no_progress)
+    train(load_config(args.overrides), resume=args.resume, progress=not args.no_progress)
+
+
+def _sweep(args) -> None:
+    from swarm_rl.sweep import expand, load_sweep, run_sweep
+    from swarm_rl.sweep.run import state
+
+    if args.jobs is not None and args.backend != "local":
+        raise ValueError("--jobs sets the local backend's processes; a Ray cluster runs as many as it has CPUs")
+    if args.address is not None and args.backend != "ray":
+        raise ValueError("--address needs --backend ray")
+    out = args.out or Path("runs") / args.config.stem
+    runs = expand(load_sweep(args.config), out)
+    if args.dry_run:
+        for run in runs:
+            print(f"{run.name}\t{state(run)}\t{' '.join(run.overrides)}")
+        return
+    result = run_sweep(runs, out, backend=args.backend, jobs=args.jobs, address=args.address, retries=args.retries)
+    if result["errors"]:
+        name, error = next(iter(result["errors"].items()))
+        raise ValueError(f"{len(result['errors'])} of {len(runs)} sweep runs failed (first: {name}: {error}); "
+                         "the same command retries them")
 
 
 def _evaluate(args) -> None:
@@ -180,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     torch.set_num_threads(getattr(args, "threads", 1))
     try:
-        commands = {"train": _train, "evaluate": _evaluate, "render": _render, "export": _export,
+        commands = {"train": _train, "sweep": _sweep, "evaluate": _evaluate, "render": _render, "export": _export,
                     "reproduce": _reproduce}
         commands[args.command](args)
     except ValueError as error:

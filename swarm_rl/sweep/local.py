@@ -1,0 +1,45 @@
+"""The local backend: the runs in a pool of spawned processes on this machine."""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+
+from swarm_rl.sweep.run import train_run
+from swarm_rl.sweep.spec import Run
+
+
+def all_cores() -> int:
+    """The cores this process may run on (``--jobs``' default)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def one_line(error: BaseException) -> str:
+    lines = str(error).strip().splitlines()
+    return f"{type(error).__name__}: {lines[0] if lines else ''}"
+
+
+def _start_process() -> None:
+    """Each pool process: the pinned kernels (before torch's first one) and one torch thread."""
+    from swarm_rl import numerics
+
+    numerics.pin()
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def run_local(runs: list[Run], *, jobs: int) -> Iterator[tuple[Run, dict | None, str | None]]:
+    """``(run, completion marker, None)`` or ``(run, None, error)`` for each run, as they end,
+    from ``jobs`` processes (started with spawn: nothing of this process's torch state is
+    inherited)."""
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=min(jobs, len(runs)), mp_context=context, initializer=_start_process) as pool:
+        futures = {pool.submit(train_run, run): run for run in runs}
+        for future in as_completed(futures):
+            try:
+                yield futures[future], future.result(), None
+            except Exception as error:  # noqa: BLE001 - a failed run is reported, the others go on
+                yield futures[future], None, one_line(error)
