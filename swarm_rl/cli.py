@@ -118,6 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "rebuilt from every section found in DIR")
     rp.add_argument("--sweep-dir", type=Path, default=None,
                     help="folder of the communication sweep's policy files (default checkpoints/sweep)")
+    rp.add_argument("--jobs", type=int, default=1,
+                    help="processes that train missing sweep policies at once (default 1)")
     rp.add_argument("--seed", type=int, default=1000, help="seed of the evaluation initial states")
     rp.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     rp.add_argument("--no-progress", action="store_true", help="hide the progress bars")
@@ -198,7 +200,9 @@ def _export(args) -> None:
 def _reproduce(args) -> None:
     from swarm_rl.reproduce import Settings, reproduce
 
-    settings = Settings(quick=args.quick, progress=not args.no_progress, seed=args.seed,
+    if args.jobs < 1:
+        raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
+    settings = Settings(quick=args.quick, progress=not args.no_progress, seed=args.seed, jobs=args.jobs,
                         command="swarm-rl " + " ".join(sys.argv[1:] if args.argv is None else args.argv))
     if args.sweep_dir is not None:
         settings.sweep_dir = args.sweep_dir

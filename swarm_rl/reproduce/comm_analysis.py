@@ -15,7 +15,7 @@ import torch
 
 from swarm_rl.reproduce.comm_sweep import FULL as SWEEP_FULL
 from swarm_rl.reproduce.comm_sweep import QUICK as SWEEP_QUICK
-from swarm_rl.reproduce.comm_sweep import member
+from swarm_rl.reproduce.comm_sweep import label, members
 from swarm_rl.reproduce.common import Settings, checkpoint_info
 from swarm_rl.reproduce.figures import save
 from swarm_rl.trainers.checkpoint import POLICY_FIELDS, build_net, load
@@ -85,8 +85,9 @@ def run(out_dir: Path, settings: Settings) -> dict:
     channels = torch.linspace(-LIMIT, LIMIT, 11 if settings.quick else POINTS)
     generator = torch.Generator().manual_seed(settings.seed)
     results, figures, infos = [], [], []
+    paths = members(out_dir, settings, sweep, sizes=(2,))
     for seed in sweep["seeds"]:
-        path = member(out_dir, settings, n=2, seed=seed, iterations=sweep["iterations"])
+        path = paths[label(2, seed)]
         payload = load(path, require=POLICY_FIELDS)
         net = build_net(payload)
         infos.append(checkpoint_info(path))

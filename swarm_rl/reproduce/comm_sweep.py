@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt
 
 from swarm_rl.reproduce.common import Settings, cell, checkpoint_info, evaluate_labelled
 from swarm_rl.reproduce.figures import save
-from swarm_rl.reproduce.training import member_path, train_member
+from swarm_rl.reproduce.training import member_path, train_members
 
 NAME = "comm_sweep"
 TITLE = "Communication-size sweep"
@@ -26,23 +26,24 @@ def label(n: int, seed: int) -> str:
     return f"n{n}_seed{seed}"
 
 
-def member(out_dir: Path, settings: Settings, *, n: int, seed: int, iterations: int | None) -> Path:
-    """The policy file of one (n, seed), trained when missing (quick mode: ``iterations``
-    batches, written under the section's folder, never into ``checkpoints/sweep``)."""
-    path = member_path(n, seed, settings.sweep_dir)
-    if path.is_file():
-        return path
-    if settings.quick:
-        path = member_path(n, seed, Path(out_dir) / NAME / "checkpoints")
-    if not path.is_file():
-        train_member(comm_size=n, seed=seed, path=path, iterations=iterations, progress=settings.progress)
-    return path
-
-
-def members(out_dir: Path, settings: Settings, size: dict) -> dict[str, Path]:
-    """label -> policy file of every (n, seed) of the sweep."""
-    return {label(n, seed): member(out_dir, settings, n=n, seed=seed, iterations=size["iterations"])
-            for seed in size["seeds"] for n in SIZES}
+def members(out_dir: Path, settings: Settings, size: dict, sizes=SIZES) -> dict[str, Path]:
+    """label -> policy file of every (n, seed) of the sweep, the missing ones trained as one
+    sweep (``training.train_members``: run folders under the section's ``runs/``; quick
+    mode: ``size["iterations"]`` batches, the files under the section's folder, never in
+    ``checkpoints/sweep``)."""
+    paths, missing = {}, {}
+    for seed in size["seeds"]:
+        for n in sizes:
+            path = member_path(n, seed, settings.sweep_dir)
+            if not path.is_file() and settings.quick:
+                path = member_path(n, seed, Path(out_dir) / NAME / "checkpoints")
+            if not path.is_file():
+                missing[n, seed] = path
+            paths[label(n, seed)] = path
+    if missing:
+        train_members(missing, runs_dir=Path(out_dir) / NAME / "runs", iterations=size["iterations"],
+                      jobs=settings.jobs, log=print if settings.progress else lambda *_: None)
+    return paths
 
 
 def summary(rows: list[dict], seeds, ks) -> list[dict]:

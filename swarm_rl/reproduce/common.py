@@ -25,6 +25,7 @@ class Settings:
         seed: seed of every evaluation's initial states (never used in training).
         sweep_dir: where the communication-size sweep's policies are looked for (and
             missing ones written; in quick mode they go under the section's folder).
+        jobs: processes that train the sweep's missing policies at once.
         checkpoints: label -> shipped policy file.
         command: the command line that produced the run (recorded in the section files).
     """
@@ -33,6 +34,7 @@ class Settings:
     progress: bool = True
     seed: int = 1000
     sweep_dir: Path = CHECKPOINTS / "sweep"
+    jobs: int = 1
     checkpoints: dict = field(default_factory=lambda: {
         "learned_n25": CHECKPOINTS / "rendezvous_n25.pt",
         "learned_n0": CHECKPOINTS / "rendezvous_n0.pt",

@@ -29,6 +29,17 @@ def _comparable(config: dict) -> dict:
     return {**config, "logger": logger}
 
 
+def _difference(a: dict, b: dict, prefix: str = "") -> tuple[str, object, object]:
+    """The first field (dotted) in which two configs differ, and its two values."""
+    for key in sorted(a.keys() | b.keys()):
+        x, y = a.get(key), b.get(key)
+        if isinstance(x, dict) and isinstance(y, dict) and x != y:
+            return _difference(x, y, f"{prefix}{key}.")
+        if x != y:
+            return f"{prefix}{key}", x, y
+    return prefix.rstrip(".") or "?", a, b
+
+
 def _read(path: Path) -> dict | None:
     try:
         return json.loads(path.read_text())
@@ -43,10 +54,9 @@ def state(run: Run) -> str:
     folder holds a run of another config."""
     started = _read(run.out_dir / RUN_FILE)
     if started is not None and _comparable(started.get("config", {})) != _comparable(run.config):
-        mine, theirs = _comparable(run.config), _comparable(started.get("config", {}))
-        differing = next((k for k in sorted(mine.keys() | theirs.keys()) if mine.get(k) != theirs.get(k)), "?")
-        raise ValueError(f"run folder {str(run.out_dir)!r} holds a run of another config (field {differing} "
-                         "differs); use another --out or delete the folder")
+        name, mine, theirs = _difference(_comparable(run.config), _comparable(started.get("config", {})))
+        raise ValueError(f"run folder {str(run.out_dir)!r} holds a run of another config ({name}: {mine!r} here, "
+                         f"{theirs!r} there); use another --out or delete the folder")
     if (run.out_dir / DONE_FILE).is_file():
         return "done"
     return "resume" if (run.out_dir / "checkpoint.pt").is_file() else "new"

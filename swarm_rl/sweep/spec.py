@@ -107,7 +107,7 @@ def _base(base, where: str, folder: Path | None) -> dict | None:
         raise ValueError(f"{where}: field base: no file {base!r} (looked in {', '.join(str(p.parent) for p in places)})")
     try:
         content = OmegaConf.to_container(OmegaConf.load(path))
-    except (OmegaConfBaseException, ValueError) as error:  # YAML errors subclass ValueError
+    except Exception as error:  # noqa: BLE001 - OmegaConf passes PyYAML's parser errors on unwrapped
         raise ValueError(f"{where}: field base: {path} is not a YAML mapping ({str(error).splitlines()[0]})") from None
     if not isinstance(content, dict):
         raise ValueError(f"{where}: field base: {path} is not a YAML mapping")
@@ -121,7 +121,7 @@ def load_sweep(path: str | Path) -> Sweep:
         raise ValueError(f"sweep config {str(path)!r} {'is a folder' if path.is_dir() else 'does not exist'}")
     try:
         data = OmegaConf.to_container(OmegaConf.load(path))
-    except (OmegaConfBaseException, ValueError) as error:
+    except Exception as error:  # noqa: BLE001 - as in _base
         raise ValueError(f"sweep config {str(path)!r} is not valid YAML: {str(error).splitlines()[0]}") from None
     return parse_sweep(data, where=f"sweep config {str(path)!r}", folder=path.parent)
 
