@@ -48,7 +48,8 @@ def test_every_imported_distribution_is_declared():
     def names(requirements):
         return {re.split(r"[<>=!~\[ ]", d)[0].lower() for d in requirements}
 
-    core, vmas = names(project["dependencies"]), names(project["optional-dependencies"]["vmas"])
+    core, extras = names(project["dependencies"]), project["optional-dependencies"]
+    behind = {"interop": names(extras["vmas"]), "ray_backend.py": names(extras["ray"])}  # extras only there
     for path in (ROOT / "swarm_rl").rglob("*.py"):
         imported = set()
         for node in ast.walk(ast.parse(path.read_text())):
@@ -57,5 +58,23 @@ def test_every_imported_distribution_is_declared():
             elif isinstance(node, ast.ImportFrom) and node.level == 0:
                 imported.add(node.module.split(".")[0])
         third_party = imported - set(sys.stdlib_module_names) - {"swarm_rl"}
-        allowed = core | vmas if path.parent.name == "interop" else core  # extras only behind interop/
+        allowed = core | behind.get(path.parent.name, set()) | behind.get(path.name, set())
         assert third_party <= allowed, (path, third_party - allowed)
+
+
+def test_the_ray_extra_and_everything_it_installs_are_pinned():
+    pytest.importorskip("ray")
+    from importlib.metadata import requires
+
+    pins = {re.split("==", line)[0].lower().replace("_", "-") for line in (ROOT / "constraints.txt").read_text().splitlines()
+            if "==" in line}
+    assert "ray==2.61.0" in (ROOT / "constraints.txt").read_text().splitlines()
+    todo, seen = ["ray"], set()
+    while todo:
+        name = todo.pop()
+        seen.add(name)
+        for requirement in requires(name) or []:
+            if "extra ==" not in requirement:
+                dependency = re.split(r"[<>=!~\[ ;]", requirement)[0].lower().replace("_", "-")
+                assert dependency in pins, f"{dependency} (required by {name}) is not pinned in constraints.txt"
+                todo += [dependency] if dependency not in seen else []
