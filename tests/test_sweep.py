@@ -205,7 +205,8 @@ def test_reproduce_trains_a_missing_member_through_the_sweep_as_before(tmp_path)
     settings = Settings(quick=True, progress=False, sweep_dir=tmp_path / "none")
     paths = comm_sweep.members(tmp_path, settings, {"seeds": (1,), "iterations": 2}, sizes=(2,))
     assert paths == {"n2_seed1": member_path(2, 1, tmp_path / "comm_sweep" / "checkpoints")}
-    assert (tmp_path / "comm_sweep" / "runs" / "n2_seed1" / "done.json").is_file()
+    run_dir = tmp_path / "comm_sweep" / "quick_runs" / "n2_seed1"
+    assert (run_dir / "done.json").is_file() and not (run_dir / "checkpoint.pt").exists()
     # what reproduce ran in-process before: the sweep base config, 2 batches
     old = load_config(["comm_size=2", "seed=1", f"logger.out_dir={tmp_path / 'old'}", "train.iterations=2"],
                       base=OmegaConf.load(CONFIG_DIR / "sweep_rendezvous.yaml"))

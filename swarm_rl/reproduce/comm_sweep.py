@@ -29,8 +29,8 @@ def label(n: int, seed: int) -> str:
 def members(out_dir: Path, settings: Settings, size: dict, sizes=SIZES) -> dict[str, Path]:
     """label -> policy file of every (n, seed) of the sweep, the missing ones trained as one
     sweep (``training.train_members``: run folders under the section's ``runs/``; quick
-    mode: ``size["iterations"]`` batches, the files under the section's folder, never in
-    ``checkpoints/sweep``)."""
+    mode: ``size["iterations"]`` batches, run folders in ``quick_runs/``, the files under
+    the section's folder, never in ``checkpoints/sweep``)."""
     paths, missing = {}, {}
     for seed in size["seeds"]:
         for n in sizes:
@@ -41,7 +41,8 @@ def members(out_dir: Path, settings: Settings, size: dict, sizes=SIZES) -> dict[
                 missing[n, seed] = path
             paths[label(n, seed)] = path
     if missing:
-        train_members(missing, runs_dir=Path(out_dir) / NAME / "runs", iterations=size["iterations"],
+        runs = Path(out_dir) / NAME / ("quick_runs" if settings.quick else "runs")  # a folder per config
+        train_members(missing, runs_dir=runs, iterations=size["iterations"],
                       jobs=settings.jobs, log=print if settings.progress else lambda *_: None)
     return paths
 

@@ -4,7 +4,8 @@ Each member (message size n, training seed s) is one run of that sweep (``swarm-
 machinery, local backend): a ``swarm-rl train`` run of ``configs/sweep_rendezvous.yaml`` in
 ``RUNS/n{n}_seed{s}/``, resumable; its small policy file is copied to
 ``checkpoints/sweep/rendezvous_n{n}_seed{s}.pt``, where ``reproduce`` looks for it before
-training a missing one.
+training a missing one, and the finished run's training checkpoint is deleted (its replay
+buffer makes it 46 MB; the run folder keeps ``done.json``, ``policy.pt`` and ``eval/``).
 """
 
 from __future__ import annotations
@@ -47,3 +48,4 @@ def train_members(targets: dict[tuple[int, int], Path], *, runs_dir: Path, itera
         path = targets[run.values["comm_size"], run.values["seed"]]
         path.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(run.out_dir / "policy.pt", path)
+        (run.out_dir / "checkpoint.pt").unlink(missing_ok=True)  # 46 MB with its buffer; done.json marks the run
