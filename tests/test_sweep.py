@@ -92,6 +92,8 @@ def test_default_run_names_join_each_axis_leaf_and_value(tmp_path):
     ({"axes": {"seed": [0, 1]}, "name": "n{comm_size}"}, "field name may only use the axes {seed}"),
     ({"axes": {"seed": [0, 1], "comm_size": [2]}, "name": "n{comm_size}"}, "field name gives the folder 'n2' to two"),
     ({"axes": {"seed": [0]}, "name": "../x{seed}"}, "field name must give a plain folder name"),
+    ({"axes": {"seed": [0]}, "name": "s{seed:q}"}, "field name cannot name the run {'seed': 0}"),
+    ({"axes": {1: [0]}}, "field axes must have config keys (strings)"),
     ({"axes": {"env.seed": [0], "seed": [1]}}, "must not have two keys ending in the same name"),
     ({"axes": {"seed": [0]}, "overrides": ["logger.out_dir=/tmp/x"]}, "logger.out_dir is set by the sweep"),
     ({"axes": {"comm_size": [2, -1]}}, "run comm_size-1: config field comm_size must be >= 0"),

@@ -82,6 +82,8 @@ def parse_sweep(data, *, where: str = "sweep", folder: Path | None = None) -> Sw
     if not isinstance(axes, dict) or not axes:
         _fail(where, "axes", "must map config keys to lists of values (e.g. seed: [0, 1])", axes)
     for key, values in axes.items():
+        if not isinstance(key, str):
+            _fail(where, "axes", "must have config keys (strings) as its keys", key)
         if not isinstance(values, list) or not values:
             _fail(where, f"axes.{key}", "must be a non-empty list", values)
         if len({render(v) for v in values}) != len(values):
@@ -139,7 +141,14 @@ def _namer(sweep: Sweep):
         _fail(sweep.where, "name", f"is not a format string ({error})", sweep.name)
     if not used <= set(leaves):
         _fail(sweep.where, "name", f"may only use the axes {{{'}, {'.join(leaves)}}}", sweep.name)
-    return lambda values: sweep.name.format(**{leaf: values[key] for leaf, key in leaves.items()})
+
+    def name_of(values: dict) -> str:
+        try:
+            return sweep.name.format(**{leaf: values[key] for leaf, key in leaves.items()})
+        except (ValueError, TypeError) as error:  # a format spec that does not fit the value
+            _fail(sweep.where, "name", f"cannot name the run {values} ({error})", sweep.name)
+
+    return name_of
 
 
 def expand(sweep: Sweep, out: str | Path) -> list[Run]:
