@@ -141,7 +141,7 @@ def _sweep(args) -> None:
         raise ValueError("--jobs sets the local backend's processes; a Ray cluster runs as many as it has CPUs")
     if args.address is not None and args.backend != "ray":
         raise ValueError("--address needs --backend ray")
-    out = args.out or Path("runs") / args.config.stem
+    out = (args.out or Path("runs") / args.config.stem).absolute()  # the same folder for every worker
     runs = expand(load_sweep(args.config), out)
     if args.dry_run:
         for run in runs:
