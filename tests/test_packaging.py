@@ -49,7 +49,8 @@ def test_every_imported_distribution_is_declared():
         return {re.split(r"[<>=!~\[ ]", d)[0].lower() for d in requirements}
 
     core, extras = names(project["dependencies"]), project["optional-dependencies"]
-    behind = {"interop": names(extras["vmas"]), "ray_backend.py": names(extras["ray"])}  # extras only there
+    behind = {"interop": names(extras["vmas"]) | names(extras["pettingzoo"]),  # extras only there
+              "ray_backend.py": names(extras["ray"])}
     for path in (ROOT / "swarm_rl").rglob("*.py"):
         imported = set()
         for node in ast.walk(ast.parse(path.read_text())):
