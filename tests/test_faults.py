@@ -158,6 +158,14 @@ def test_faults_parse_and_reject_bad_values_naming_the_field():
         Faults(visibility=0.1).apply(_env())
 
 
+def test_combined_env_faults_apply_every_transform():
+    env = Faults(agent_failure=0.4, observation_noise=0.05, visibility=0.8).apply(_env())
+    td = env.reset()
+    assert td.get(keys.FAILED).shape == (B, K) and td.get(keys.RELATIVE_POSITIONS).shape == (B, K, K, 2)
+    visible = td.get(keys.RELATIVE_POSITIONS).square().sum(-1) <= 0.8**2
+    assert torch.equal(td.get(keys.ADJACENCY), visible & ~torch.eye(K, dtype=torch.bool))  # the reduced radius
+
+
 def test_cli_evaluates_under_faults(tmp_path, capsys):
     args = ["evaluate", "--policies", f"circumcenter,{CHECKPOINT}", "--agents", "6", "--trials", "2",
             "--fault", "message_dropout=0.5", "--fault", "observation_noise=0.02", "--no-progress",

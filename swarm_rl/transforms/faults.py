@@ -20,7 +20,7 @@ from dataclasses import dataclass, fields
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Categorical, Composite, Unbounded
-from torchrl.envs import Transform, TransformedEnv
+from torchrl.envs import Compose, Transform, TransformedEnv
 
 from swarm_rl import keys
 from swarm_rl.modules.channel import MessageChannel
@@ -37,7 +37,7 @@ def failure_steps(
     at most ``K - 1``: one agent keeps working) fail at ``at_step``, the others never."""
     num_agents = shape[-1]
     failing = min(math.floor(fraction * num_agents + 0.5), num_agents - 1)
-    rank = torch.rand(shape, generator=generator).argsort(-1).argsort(-1)
+    rank = torch.rand(shape, generator=generator, device=generator.device).argsort(-1).argsort(-1)
     return torch.where(rank < failing, at_step, NEVER)
 
 
@@ -71,7 +71,7 @@ class AgentFailure(Transform):
         super().__init__(in_keys=[keys.STEP_COUNT], out_keys=[keys.FAILURE_STEP, keys.FAILED],
                          in_keys_inv=[action_key], out_keys_inv=[action_key])
         self.fraction, self.at_step, self.hold_action = float(fraction), at_step, int(hold_action)
-        self.generator = torch.Generator().manual_seed(int(seed))
+        self.generator = torch.Generator(device="cpu").manual_seed(int(seed))  # CPU draws: alike on every device
 
     def _failed(self, tensordict: TensorDictBase, failure_step: torch.Tensor) -> TensorDictBase:
         tensordict.set(keys.FAILURE_STEP, failure_step)
@@ -103,7 +103,7 @@ class AgentFailure(Transform):
             return tensordict
         mask = failed.reshape(*failed.shape, *([1] * (action.ndim - failed.ndim)))
         held = 0.0 if action.is_floating_point() else self.hold_action
-        tensordict.set(key, torch.where(mask, torch.as_tensor(held, dtype=action.dtype), action))
+        tensordict.set(key, torch.where(mask, torch.as_tensor(held, dtype=action.dtype, device=action.device), action))
         return tensordict
 
     def _specs(self, spec: Composite, k: int) -> None:
@@ -200,4 +200,4 @@ class Faults:
     def apply(self, env, *, seed: int = 0):
         """``env`` with the env-side faults (itself when there are none)."""
         transforms = self.transforms(env, seed=seed)
-        return TransformedEnv(env, *transforms) if transforms else env
+        return TransformedEnv(env, Compose(*transforms)) if transforms else env
