@@ -32,7 +32,7 @@ def env_options(task: str, pairs: list[str]) -> dict:
 
     allowed = set(inspect.signature(TASKS[task].__init__).parameters)
     allowed |= set(inspect.signature(SwarmEnv.__init__).parameters)
-    allowed -= {"self", "kwargs", "num_agents", "batch_size", "seed", "expert_labels"}
+    allowed -= {"self", "kwargs", "num_agents", "batch_size", "seed", "expert_labels", "device"}
     return parse_pairs(pairs, allowed=allowed, flag="--env", what=f"--env option for {task}")
 
 
@@ -76,6 +76,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "the goal held all along with the centroid within 0.5 d_lim (hold %%), "
                          "the goal alone (met %%) and the centroid drift; default 0 (none); "
                          "issue 12's check is 300")
+    ev.add_argument("--device", default="cpu",
+                    help="torch device of the environments and learned policies: cpu (default), cuda, cuda:N")
     ev.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
     rd = sub.add_parser("render", help="draw one episode as a GIF and a PNG of chosen frames")
@@ -119,16 +121,18 @@ def _train(args) -> None:
 
 
 def _evaluate(args) -> None:
+    from swarm_rl.devices import check_device
     from swarm_rl.evaluation import evaluate, format_table, write_results
     from swarm_rl.transforms import Faults
 
+    device = check_device(args.device, field="--device")
     faults = Faults.parse(args.fault) if args.fault else None
     policies = [p for p in (args.policies or DEFAULT_POLICIES[args.task]).split(",") if p]
     agents = args.agents or _int_list(DEFAULT_AGENTS[args.task])
     rows = evaluate(task=args.task, policies=policies, agents=agents, trials=args.trials,
                     seed=args.seed, env_kwargs=env_options(args.task, args.env),
                     deterministic=not args.stochastic, faults=faults, hold_steps=args.hold_steps,
-                    progress=not args.no_progress)
+                    device=device, progress=not args.no_progress)
     paths = write_results(rows, args.out)
     print(format_table(rows))
     print("wrote " + ", ".join(str(p) for p in paths.values()))

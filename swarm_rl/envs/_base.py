@@ -111,14 +111,14 @@ class SwarmEnv(EnvBase):
         self.expert_labels = bool(expert_labels)
         self.max_resample = max_resample
         self.action_centres = action_centres(
-            r_in=self.r_in, d_lim=self.d_lim, num_sectors=num_sectors
-        ).to(self.device)
+            r_in=self.r_in, d_lim=self.d_lim, num_sectors=num_sectors, device=self.device
+        )
         self._make_specs()
         self._physics: TensorDict | None = None
         self._last: TensorDict | None = None  # the last output, reused by partial resets
         self.rng: torch.Generator | None = None
         if seed is None:
-            seed = int(torch.empty((), dtype=torch.int64).random_().item())
+            seed = int(torch.empty((), dtype=torch.int64, device="cpu").random_().item())
         self.set_seed(seed)
 
     # ----- task hooks --------------------------------------------------------------

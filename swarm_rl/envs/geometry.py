@@ -154,15 +154,16 @@ def bin_counts(neighbour_bins: torch.Tensor, num_bins: int) -> torch.Tensor:
     return counts.scatter_add_(-1, neighbour_bins, ones)[..., :num_bins]
 
 
-def action_centres(*, r_in: float, d_lim: float, num_sectors: int) -> torch.Tensor:
+def action_centres(*, r_in: float, d_lim: float, num_sectors: int, device: torch.device | str = "cpu") -> torch.Tensor:
     """Waypoint offset of every action: bin 0 holds, sector ``k`` moves to its centre.
 
-    -> [P, 2] float32, sector centres at radius ``(r_in + d_lim) / 2``
+    -> [P, 2] float32 on ``device``, sector centres at radius ``(r_in + d_lim) / 2``;
+    computed on the CPU in float64, so every device gets the same centres bit for bit.
     """
-    angles = torch.arange(num_sectors, dtype=torch.float64) * (2 * math.pi / num_sectors)
+    angles = torch.arange(num_sectors, dtype=torch.float64, device="cpu") * (2 * math.pi / num_sectors)
     radius = (r_in + d_lim) / 2
     ring = radius * torch.stack([angles.cos(), angles.sin()], dim=-1)
-    return torch.cat([torch.zeros(1, 2, dtype=torch.float64), ring]).float()
+    return torch.cat([torch.zeros(1, 2, dtype=torch.float64, device="cpu"), ring]).float().to(device)
 
 
 def nearest_action(offsets: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:

@@ -124,8 +124,8 @@ def sample_blob(shape, radius, generator, device) -> torch.Tensor:
 
 def sample_cross(shape, radius, generator, device) -> torch.Tensor:
     a = math.sqrt(math.pi / 5) * radius  # five a x a squares
-    corners = a * torch.tensor([[-0.5, -0.5], [0.5, -0.5], [-1.5, -0.5], [-0.5, 0.5], [-0.5, -1.5]])
-    sizes = torch.full((5, 2), a)
+    corners = a * torch.tensor([[-0.5, -0.5], [0.5, -0.5], [-1.5, -0.5], [-0.5, 0.5], [-0.5, -1.5]], device=device)
+    sizes = torch.full((5, 2), a, device=device)
     return _rotated(_pieces(shape, corners, sizes, generator, device), generator)
 
 

@@ -64,7 +64,7 @@ def run_episodes(
 
 def _run(env, policy, *, max_steps: int, record: bool, hold_steps: int) -> Episodes:
     td = env.reset()
-    times = torch.full((env.batch_size[0],), torch.nan)
+    times = torch.full((env.batch_size[0],), torch.nan, device="cpu")  # kept on the CPU, as are goal, centroids
     frames = [_frame(td)] if record else []
     goal, centroids = [], []  # per step, kept only for a hold window
     if hold_steps:

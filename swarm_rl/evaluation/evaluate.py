@@ -59,6 +59,7 @@ def evaluate(
     faults=None,
     hold_steps: int = 0,
     drift_limit: float | None = None,
+    device: torch.device | str = "cpu",
     progress: bool = True,
 ) -> list[dict]:
     """One row per (policy, K): every policy starts from the same ``trials`` initial
@@ -85,6 +86,8 @@ def evaluate(
             env's horizon (goal times still count up to the horizon only).
         drift_limit: how far the centroid may move in the window of a trial that held
             (default ``0.5 * d_lim``).
+        device: torch device of the environments and of the policies built for them (a
+            checkpoint's network is moved to it); the results come back on the CPU.
         progress: show a progress bar.
     """
     if make_policy is None:
@@ -97,7 +100,7 @@ def evaluate(
     bar = tqdm(cells, desc="evaluate", disable=not progress, unit="cell")
     for k, name in bar:
         bar.set_postfix_str(f"{name} K={k}")
-        env = make_env(task, num_agents=k, batch_size=[trials], seed=seed, expert_labels=False,
+        env = make_env(task, num_agents=k, batch_size=[trials], seed=seed, expert_labels=False, device=device,
                        **(env_kwargs or {}))
         limit = 0.5 * env.d_lim if drift_limit is None else drift_limit
         if faults is not None:

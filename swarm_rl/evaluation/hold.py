@@ -41,12 +41,12 @@ def hold_outcome(
     num_steps, b = goal.shape
     converged = ~times.isnan()  # [B]
     start = torch.where(converged, times, 0.0).long()  # [B]
-    window = start + torch.arange(hold_steps + 1).unsqueeze(-1)  # [W, B] step indices
+    window = start + torch.arange(hold_steps + 1, device=times.device).unsqueeze(-1)  # [W, B] step indices
     if converged.any() and window[-1][converged].max() >= num_steps:
         raise ValueError(f"the recording ({num_steps} states) ends before the hold window "
                          f"of a trial that reached its goal at step {int(start[converged].max())}")
     window = window.clamp(max=num_steps - 1)
-    trial = torch.arange(b)
+    trial = torch.arange(b, device=times.device)
     stayed = goal[window, trial].all(0)  # [W, B] -> [B]
     offset = centroids[window, trial] - centroids[start, trial]  # [W, B, 2]
     drift = offset.norm(dim=-1).amax(0)  # [B]

@@ -8,8 +8,8 @@ from swarm_rl.experts import make_policy as make_law_policy
 
 
 def load_learned_policy(path: str | Path, env, *, comm_size: int | None = None, channel=None):
-    """A checkpoint's policy for ``env``; a ValueError names any task, bin-count,
-    observation or (when given) message-size mismatch. ``channel``: a
+    """A checkpoint's policy for ``env``, on the env's device; a ValueError names any task,
+    bin-count, observation or (when given) message-size mismatch. ``channel``: a
     :class:`~swarm_rl.modules.MessageChannel` with faults (default: perfect)."""
     from swarm_rl.modules.policy import make_actor
     from swarm_rl.trainers.checkpoint import POLICY_FIELDS, build_net, check_compatible, load
@@ -17,7 +17,7 @@ def load_learned_policy(path: str | Path, env, *, comm_size: int | None = None, 
     payload = load(path, require=POLICY_FIELDS)
     check_compatible(payload, task=env.task, num_bins=env.num_bins, obs_dim=env.observation_dim,
                      comm_size=comm_size)
-    return make_actor(build_net(payload), channel=channel)
+    return make_actor(build_net(payload).to(env.device), channel=channel)
 
 
 def resolve_policy(name: str, env, *, channel=None):

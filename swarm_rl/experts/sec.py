@@ -29,7 +29,7 @@ def _combinations(m: int) -> tuple[torch.Tensor, torch.Tensor]:
     """
     pairs = [(i, j, j) for i, j in itertools.combinations_with_replacement(range(m), 2)]
     triples = list(itertools.combinations(range(m), 3))
-    return torch.tensor(pairs), torch.tensor(triples, dtype=torch.long).reshape(-1, 3)
+    return torch.tensor(pairs, device="cpu"), torch.tensor(triples, dtype=torch.long, device="cpu").reshape(-1, 3)
 
 
 _CANDIDATES = {m: _combinations(m) for m in (3, 4)}

@@ -38,7 +38,7 @@ class MessageChannel:
         if not (isinstance(noise, (int, float)) and noise >= 0):
             raise ValueError(f"noise must be a standard deviation >= 0, got {noise!r}")
         self.noise = float(noise)
-        self.generator = torch.Generator().manual_seed(int(seed))
+        self.generator = torch.Generator(device="cpu").manual_seed(int(seed))  # CPU draws: alike on every device
 
     @property
     def perfect(self) -> bool:
@@ -51,7 +51,7 @@ class MessageChannel:
         shape = neighbour_bins.shape
         links = torch.ones(shape, dtype=torch.bool, device=neighbour_bins.device)
         if self.dropout > 0.0:
-            draw = torch.rand(shape, generator=self.generator).to(neighbour_bins.device)
+            draw = torch.rand(shape, generator=self.generator, device="cpu").to(neighbour_bins.device)
             links &= draw >= self.dropout
         if silent is not None:  # [*B, K]: sender j is silent for every receiver
             links &= ~silent.unsqueeze(-2)
@@ -61,7 +61,7 @@ class MessageChannel:
         """[E, n] delivered messages with the channel's noise."""
         if self.noise == 0.0:
             return messages
-        draw = torch.randn(messages.shape, generator=self.generator, dtype=messages.dtype)
+        draw = torch.randn(messages.shape, generator=self.generator, dtype=messages.dtype, device="cpu")
         return messages + self.noise * draw.to(messages.device)
 
     def __call__(

@@ -194,9 +194,10 @@ def make_actor(
     )
 
 
-def make_primer(net: DistributedPolicyNet, num_agents: int) -> TensorDictPrimer:
-    """Creates the zero message state ``("agents", "message")`` at every reset."""
-    spec = Composite(
-        {keys.AGENTS: Composite(message=Unbounded(shape=(num_agents, *net.inflow_shape)), shape=(num_agents,))}
-    )
+def make_primer(net: DistributedPolicyNet, num_agents: int, *, device: torch.device | str | None = None
+                ) -> TensorDictPrimer:
+    """Creates the zero message state ``("agents", "message")`` at every reset (on ``device``;
+    ``None``: the env's)."""
+    message = Unbounded(shape=(num_agents, *net.inflow_shape), device=device)
+    spec = Composite({keys.AGENTS: Composite(message=message, shape=(num_agents,), device=device)}, device=device)
     return TensorDictPrimer(spec, reset_key="_reset", expand_specs=True)

@@ -72,7 +72,7 @@ class FinetuneLoss(LossModule):
 
     def forward(self, segment: TensorDictBase) -> TensorDict:
         out = self.ppo(segment)
-        loss_kl = torch.zeros(())
+        loss_kl = torch.zeros((), device=out["loss_objective"].device)
         if self.kl_coef > 0:
             with torch.no_grad():
                 reference_logits = unroll(self.reference, segment)

@@ -120,7 +120,7 @@ def policy_payload(*, task: str, net: DistributedPolicyNet, env_params: dict, co
         "task": task,
         "net": net.config(),
         "env_params": env_params,
-        "state_dict": {k: v.detach().clone() for k, v in net.state_dict().items()},
+        "state_dict": {k: v.detach().to("cpu", copy=True) for k, v in net.state_dict().items()},  # any device's net
         "config": config,
         "versions": library_versions(),
         "numerics": numerics.describe(),
@@ -160,13 +160,19 @@ def check_resumable(state: dict, net: DistributedPolicyNet, *, task: str, num_bi
 
 
 def rng_state(env) -> dict:
-    """The random state a run needs to continue exactly: the env's generator and torch's."""
-    return {"env": env.rng.get_state(), "torch": torch.get_rng_state()}
+    """The random state a run needs to continue exactly: the env's generator and torch's
+    (with the env on a GPU, also that GPU's default generator: the actions are sampled there)."""
+    state = {"env": env.rng.get_state(), "torch": torch.get_rng_state()}
+    if env.device.type == "cuda":
+        state["cuda"] = torch.cuda.get_rng_state(env.device)
+    return state
 
 
 def restore_rng(state: dict, env) -> None:
     env.rng.set_state(state["rng"]["env"])
     torch.set_rng_state(state["rng"]["torch"])
+    if env.device.type == "cuda" and "cuda" in state["rng"]:
+        torch.cuda.set_rng_state(state["rng"]["cuda"], env.device)
 
 
 def build_net(payload: dict) -> DistributedPolicyNet:

@@ -15,6 +15,7 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from swarm_rl.devices import check_device
 from swarm_rl.envs.starts import START_OPTIONS
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
@@ -113,6 +114,11 @@ class TrainConfig:
     stage: str = "imitation"  # "imitation" (DAgger, dagger.py) or "finetune" (PPO, finetune_ppo.py)
     init: str = "none"  # finetune: the imitation checkpoint to start from, or "none" (random init)
     seed: int = 0
+    # torch device of the environment, the policy, the collector, the losses and the runs'
+    # evaluations: "cpu" (default), "cuda", "cuda:N" or "mps"; one that this machine lacks
+    # is an error. Initial weights, fault draws and the replay buffer's sampling use the CPU
+    # generator on every device; the env's starts are drawn by a generator on the device.
+    device: str = "cpu"
     comm_size: int = 25  # message size n; 0 = no communication
     env: EnvSection = field(default_factory=EnvSection)
     model: ModelSection = field(default_factory=ModelSection)
@@ -133,6 +139,8 @@ def _check(cfg: DictConfig) -> None:
     need(cfg.task in TASKS, "task", f"must be one of {TASKS}")
     need(cfg.stage in STAGES, "stage", f"must be one of {STAGES}")
     need(cfg.stage == "finetune" or cfg.init == "none", "init", "must be 'none' unless stage=finetune")
+    check_device(cfg.device, field="config field device")
+    need("device" not in cfg.env.params, "env.params", "must not set device (the top-level field device does)")
     need(cfg.comm_size >= 0, "comm_size", "must be >= 0")
     need(cfg.env.num_agents >= 1, "env.num_agents", "must be >= 1")
     need(cfg.env.num_envs >= 1, "env.num_envs", "must be >= 1")

@@ -60,6 +60,7 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
     """
     # ----- derived values --------------------------------------------------------
     torch.set_num_threads(cfg.train.threads)
+    device = torch.device(cfg.device)  # validated by load_config
     out_dir = Path(cfg.logger.out_dir)
     checkpoint_path = out_dir / "checkpoint.pt"
     length, steps = cfg.loss.segment_length, cfg.collector.steps_per_batch
@@ -68,14 +69,15 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
 
     # ----- environment, policy, collector, loss ------------------------------------
     base_env = make_env(cfg.task, num_agents=cfg.env.num_agents, batch_size=[cfg.env.num_envs],
-                        seed=cfg.seed, expert_labels=True, **training_starts(cfg), **cfg.env.params)
+                        seed=cfg.seed, device=device, expert_labels=True, **training_starts(cfg),
+                        **cfg.env.params)
     net = DistributedPolicyNet(obs_dim=base_env.observation_dim, num_bins=base_env.num_bins,
-                               comm_size=cfg.comm_size, **cfg.model)
-    env = TransformedEnv(base_env, Compose(InitTracker(), make_primer(net, cfg.env.num_agents)))
+                               comm_size=cfg.comm_size, **cfg.model).to(device)  # initialised on the CPU
+    env = TransformedEnv(base_env, Compose(InitTracker(), make_primer(net, cfg.env.num_agents, device=device)))
     mixture = ExpertMixture(cfg.collector.beta)
     collector = Collector(
         env, TensorDictSequential(make_actor(net), mixture),
-        frames_per_batch=cfg.env.num_envs * steps, total_frames=-1,
+        frames_per_batch=cfg.env.num_envs * steps, total_frames=-1, device=device,
         reset_at_each_iter=True, auto_register_policy_transforms=False,
     )
     loss_fn = ImitationLoss(net)
@@ -83,7 +85,7 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
     buffer = None
     if cfg.buffer.capacity:
         buffer = PackedReplayBuffer(capacity=cfg.buffer.capacity, batch_size=cfg.buffer.batch_size,
-                                    num_agents=cfg.env.num_agents, num_bins=base_env.num_bins)
+                                    num_agents=cfg.env.num_agents, num_bins=base_env.num_bins, device=device)
     start = 0
     if state is not None:
         ckpt.check_resumable(state, net, task=cfg.task, num_bins=base_env.num_bins, obs_dim=base_env.observation_dim)

@@ -49,12 +49,13 @@ NET_FIELDS = ("hidden", "aggregate", "input_norm", "self_messages")  # model.* f
 
 
 def build_networks(cfg: DictConfig, env) -> tuple[DistributedPolicyNet, DistributedPolicyNet | None]:
-    """The policy to train and the frozen reference (``None`` with ``init=none``). With a
-    checkpoint, its architecture replaces ``comm_size`` and ``model.*`` in ``cfg``."""
+    """The policy to train and the frozen reference (``None`` with ``init=none``), on the
+    env's device (initialised on the CPU). With a checkpoint, its architecture replaces
+    ``comm_size`` and ``model.*`` in ``cfg``."""
     if cfg.init == "none":
         net = DistributedPolicyNet(obs_dim=env.observation_dim, num_bins=env.num_bins,
                                    comm_size=cfg.comm_size, **cfg.model)
-        return net, None
+        return net.to(env.device), None
     payload = ckpt.load(cfg.init, require=ckpt.POLICY_FIELDS)
     ckpt.check_compatible(payload, task=cfg.task, num_bins=env.num_bins, obs_dim=env.observation_dim)
     net = ckpt.build_net(payload).train()
@@ -63,7 +64,7 @@ def build_networks(cfg: DictConfig, env) -> tuple[DistributedPolicyNet, Distribu
         for name in NET_FIELDS:
             cfg.model[name] = net.config()[name]
     reference = ckpt.build_net(payload).requires_grad_(False)
-    return net, reference
+    return net.to(env.device), reference.to(env.device)
 
 
 def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> dict:
@@ -71,6 +72,7 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
     # ----- derived values --------------------------------------------------------
     cfg = copy.deepcopy(cfg)
     torch.set_num_threads(cfg.train.threads)
+    device = torch.device(cfg.device)  # validated by load_config
     out_dir = Path(cfg.logger.out_dir)
     checkpoint_path = out_dir / "checkpoint.pt"
     length, steps, ppo = cfg.loss.segment_length, cfg.collector.steps_per_batch, cfg.ppo
@@ -79,13 +81,15 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
 
     # ----- environment, policy, critic, collector, loss ------------------------------
     base_env = make_env(cfg.task, num_agents=cfg.env.num_agents, batch_size=[cfg.env.num_envs],
-                        seed=cfg.seed, expert_labels=False, **training_starts(cfg), **cfg.env.params)
+                        seed=cfg.seed, device=device, expert_labels=False, **training_starts(cfg),
+                        **cfg.env.params)
     net, reference = build_networks(cfg, base_env)
     critic = CentralizedCritic(num_agents=cfg.env.num_agents, with_targets=cfg.task == "particle_assignment",
-                               hidden=list(ppo.critic_hidden))
-    env = TransformedEnv(base_env, Compose(InitTracker(), make_primer(net, cfg.env.num_agents)))
+                               hidden=list(ppo.critic_hidden)).to(device)
+    env = TransformedEnv(base_env, Compose(InitTracker(), make_primer(net, cfg.env.num_agents, device=device)))
     collector = Collector(env, make_actor(net, log_prob=True), frames_per_batch=cfg.env.num_envs * steps,
-                          total_frames=-1, reset_at_each_iter=True, auto_register_policy_transforms=False)
+                          total_frames=-1, device=device, reset_at_each_iter=True,
+                          auto_register_policy_transforms=False)
     loss_fn = FinetuneLoss(net=net, critic=make_critic(critic), reference=reference,
                            clip_epsilon=ppo.clip_epsilon, entropy_coef=ppo.entropy_coef,
                            critic_coef=ppo.critic_coef, kl_coef=ppo.kl_coef if reference is not None else 0.0,
@@ -130,7 +134,7 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
         sums: dict[str, float] = {}
         updates = 0
         for _ in range(ppo.epochs):
-            for idx in torch.randperm(segments.shape[0]).split(ppo.minibatch_size):
+            for idx in torch.randperm(segments.shape[0], device="cpu").split(ppo.minibatch_size):
                 out = loss_fn(segments[idx])
                 optimizer.zero_grad(set_to_none=True)
                 (out["loss_critic"] if critic_only else out["loss"]).backward()

@@ -30,7 +30,7 @@ def policy_evaluator(cfg: DictConfig, net) -> Callable:
 
         net.eval()
         rows = evaluate(task=cfg.task, policies=policies, agents=agents, trials=trials, seed=cfg.eval.seed,
-                        env_kwargs=dict(cfg.env.params), make_policy=factory, progress=False)
+                        env_kwargs=dict(cfg.env.params), make_policy=factory, device=cfg.device, progress=False)
         net.train()
         return rows
 

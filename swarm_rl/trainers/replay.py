@@ -86,20 +86,24 @@ class SegmentPacker:
 
 class PackedReplayBuffer:
     """A torchrl ``TensorDictReplayBuffer`` of packed segments: ``extend`` takes and
-    ``sample`` returns ``[N, l]`` segments; ``state_dict`` is what a checkpoint stores."""
+    ``sample`` returns ``[N, l]`` segments (on ``device``); ``state_dict`` is what a
+    checkpoint stores. The packed segments stay in CPU memory whatever the device (their
+    sampling draws from the CPU generator, so a run samples alike on every device)."""
 
-    def __init__(self, *, capacity: int, batch_size: int, num_agents: int, num_bins: int):
+    def __init__(self, *, capacity: int, batch_size: int, num_agents: int, num_bins: int,
+                 device: torch.device | str = "cpu"):
         self.packer = SegmentPacker(num_agents=num_agents, num_bins=num_bins)
-        self.buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(capacity), batch_size=batch_size)
+        self.device = torch.device(device)
+        self.buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(capacity, device="cpu"), batch_size=batch_size)
 
     def __len__(self) -> int:
         return len(self.buffer)
 
     def extend(self, segments: TensorDictBase) -> None:
-        self.buffer.extend(self.packer.pack(segments))
+        self.buffer.extend(self.packer.pack(segments).to("cpu"))
 
     def sample(self) -> TensorDict:
-        return self.packer.unpack(self.buffer.sample())
+        return self.packer.unpack(self.buffer.sample()).to(self.device)
 
     def state_dict(self) -> dict:
         return self.buffer.state_dict()

@@ -71,7 +71,7 @@ class NeighbourGraph(Transform):
         self.d_lim, self.r_in, self.num_sectors = float(d_lim), float(r_in), num_sectors
         self.num_bins = num_bins(num_sectors)
         self.noise = float(noise)
-        self.generator = torch.Generator().manual_seed(int(seed))
+        self.generator = torch.Generator(device="cpu").manual_seed(int(seed))  # CPU draws: alike on every device
 
     def graph(self, positions: torch.Tensor) -> dict:
         """positions [*B, K, 2] -> the out-keys' values."""
@@ -81,7 +81,7 @@ class NeighbourGraph(Transform):
             view = visible_bins(positions, d_lim=self.d_lim, **geometry)
             return {observation_key: view.counts, adjacency_key: view.visible, bins_key: view.bins}
         relative = relative_positions(positions)  # [*B, K, K, 2], j seen from i
-        draw = torch.randn(relative.shape, generator=self.generator, dtype=relative.dtype)
+        draw = torch.randn(relative.shape, generator=self.generator, dtype=relative.dtype, device="cpu")
         relative = relative + self.noise * draw.to(relative.device)
         visible = visibility(squared_norm(relative), self.d_lim, exclude_self=True)
         bins = masked_bins(radial_bins(relative, **geometry), visible, self.num_bins)
