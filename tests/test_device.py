@@ -52,16 +52,22 @@ def test_env_with_expert_labels_reaches_its_goal_on_the_device(device):
     for task in TASKS:
         env = make_env(task, num_agents=5, batch_size=[3], seed=0, device=device)
         td = env.reset()
+        td_start = td.clone()
         _assert_on(td, device)
         assert env.action_centres.device.type == device.type
-        for _ in range(env.horizon):
+        reached = torch.zeros(3, dtype=torch.bool, device=device)
+        for _ in range(env.horizon):  # the collector's loop: a swarm at its goal starts anew
             td.set(keys.ACTION, td.get(keys.EXPERT_ACTION))
             out, td = env.step_and_maybe_reset(td)
             _assert_on(out, device)
-            if out.get(("next", keys.DONE)).all():
+            assert torch.isfinite(out.get(("next", *keys.POSITIONS))).all()
+            reached |= out.get(("next", keys.TERMINATED)).reshape(-1)
+            if reached.all():
                 break
-        assert out.get(("next", keys.TERMINATED)).all(), f"{task}: the expert did not reach the goal"
-        assert torch.isfinite(out.get(("next", *keys.POSITIONS))).all()
+        assert reached.all(), f"{task}: the expert did not reach the goal in every swarm"
+        on_cpu = make_env(task, num_agents=5, batch_size=[3], seed=0, device="cpu").reset()
+        for key in (keys.POSITIONS, keys.OBSERVATION, keys.EXPERT_ACTION):  # a seed's starts on every device
+            assert torch.equal(td_start.get(key).cpu(), on_cpu.get(key)), key
 
 
 def test_route_and_channel_on_the_device_match_the_cpu(device):

@@ -53,8 +53,10 @@ class SwarmEnv(EnvBase):
             ``H`` further consecutive steps (a swarm that meets and breaks apart starts
             over), so that training sees, and the expert labels, swarms that must stay met.
             The count is emitted as ``goal_steps``.
-        device: torch device of every tensor.
-        seed: seed of the environment's ``torch.Generator`` (random if ``None``).
+        device: torch device of every tensor the env emits and keeps.
+        seed: seed of the environment's ``torch.Generator`` (random if ``None``). The
+            generator is a CPU one on every device: initial states are drawn (and
+            resampled) on the CPU and then moved, so a seed gives the same starts on a GPU.
     """
 
     batch_locked = True
@@ -200,7 +202,7 @@ class SwarmEnv(EnvBase):
 
     # ----- seeding and sampling ----------------------------------------------------
     def _set_seed(self, seed: int | None) -> None:
-        self.rng = torch.Generator(device=self.device)
+        self.rng = torch.Generator(device="cpu")  # the same starts on every device
         self.rng.manual_seed(int(seed) if seed is not None else torch.seed())
 
     def _sample_valid(self, n: int) -> TensorDict:

@@ -82,10 +82,10 @@ class ParticleAssignmentEnv(SwarmEnv):
 
     def _sample_states(self, n: int) -> TensorDict:
         k, radius = self.num_agents, self.swarm_radius
-        positions = sample_disc((n, k), radius, self.rng, self.device)
-        angle = 2 * math.pi * torch.rand(n, 1, generator=self.rng, device=self.device)
+        positions = sample_disc((n, k), radius, self.rng, self.rng.device)
+        angle = 2 * math.pi * torch.rand(n, 1, generator=self.rng, device=self.rng.device)
         shift = self.target_offset * radius * torch.cat([angle.cos(), angle.sin()], dim=-1)
-        targets = sample_disc((n, k), radius, self.rng, self.device) + shift.unsqueeze(-2)
+        targets = sample_disc((n, k), radius, self.rng, self.rng.device) + shift.unsqueeze(-2)
         return TensorDict(
             {"positions": positions, "velocities": torch.zeros_like(positions), "targets": targets},
             batch_size=[n],

@@ -65,10 +65,10 @@ class RendezvousEnv(SwarmEnv):
         k = self.num_agents
         if self.patch_of:
             pool = sample_start(self.start, (n, self.patch_of), self.disc_radius_for(self.patch_of),
-                                self.rng, self.device)
+                                self.rng, self.rng.device)
             positions = sample_patch(pool, k, self.d_lim, self.rng)
         else:
-            positions = sample_start(self.start, (n, k), self.swarm_radius, self.rng, self.device)
+            positions = sample_start(self.start, (n, k), self.swarm_radius, self.rng, self.rng.device)
         return TensorDict(
             {"positions": positions, "velocities": torch.zeros_like(positions)},
             batch_size=[n],
