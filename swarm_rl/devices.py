@@ -12,8 +12,10 @@ first operation that mixes it with a real tensor, or reads its value, fails loud
 code with ``device="cpu"`` passed explicitly inside it and a forgotten ``device=`` shows up
 on a machine without a GPU, where it would otherwise only break on ``cuda``. Only factory
 calls made from files of the ``swarm_rl`` package are redirected: torch's and torchrl's
-own device-less defaults (an optimizer's step counter, a spec's zeros) are not ours to
-fix, and ``torch.set_default_device("meta")`` would also send those to ``meta``.
+own device-less tensors are not ours to fix, and ``torch.set_default_device("meta")``
+sends those to ``meta`` too (torchrl's ``Bounded`` spec checks its bounds with such
+tensors, so building an env already fails there: ``Tensor.item() cannot be called on
+meta tensors``, before any swarm-rl code could be checked).
 """
 
 from __future__ import annotations

@@ -48,12 +48,20 @@ def _assert_on(td: TensorDictBase, device: torch.device) -> None:
         assert value.device.type == device.type, f"{key} is on {value.device}, not {device}"
 
 
+def _assert_specs_on(env, device: torch.device) -> None:
+    for spec in (env.full_observation_spec, env.full_action_spec, env.full_reward_spec, env.full_done_spec,
+                 env.full_state_spec):
+        for key, leaf in spec.items(True, True):
+            assert leaf.device.type == device.type, f"spec of {key} is on {leaf.device}, not {device}"
+
+
 def test_env_with_expert_labels_reaches_its_goal_on_the_device(device):
     for task in TASKS:
         env = make_env(task, num_agents=5, batch_size=[3], seed=0, device=device)
         td = env.reset()
         td_start = td.clone()
         _assert_on(td, device)
+        _assert_specs_on(env, device)
         assert env.action_centres.device.type == device.type
         reached = torch.zeros(3, dtype=torch.bool, device=device)
         for _ in range(env.horizon):  # the collector's loop: a swarm at its goal starts anew
@@ -97,6 +105,7 @@ def test_policy_forward_and_unroll_on_the_device_match_the_cpu(device):
     tenv = TransformedEnv(env, Compose(InitTracker(), make_primer(net, 5, device=device)))
     rollout = tenv.rollout(4, make_actor(net), break_when_any_done=False)
     _assert_on(rollout, device)
+    _assert_specs_on(tenv, device)  # the message primer's too
     segment = rollout.select(keys.OBSERVATION, keys.NEIGHBOUR_BINS, keys.MESSAGE, keys.IS_INIT)
     logits = unroll(net, segment)  # [3, 4, 5, 9]
     assert logits.device.type == device.type and logits.shape == (3, 4, 5, 9)
