@@ -27,6 +27,7 @@ import torch
 from torch.overrides import TorchFunctionMode
 
 PACKAGE_DIR = str(Path(__file__).resolve().parent)
+_THIS_FILE = str(Path(__file__).resolve())
 
 FACTORIES = frozenset({
     torch.arange, torch.empty, torch.empty_strided, torch.eye, torch.full, torch.linspace,
@@ -57,7 +58,9 @@ def check_device(name: str, *, field: str = "device") -> torch.device:
 
 
 def _from_package(frame) -> bool:
-    return frame is not None and frame.f_code.co_filename.startswith(PACKAGE_DIR)
+    """The frame runs swarm-rl code (not this file's: nested modes call through it)."""
+    name = frame.f_code.co_filename if frame is not None else ""
+    return name.startswith(PACKAGE_DIR) and name != _THIS_FILE
 
 
 def _tensors(value):
@@ -76,13 +79,14 @@ class strict_device(TorchFunctionMode):  # noqa: N801 - used like torch.device(.
     """Inside ``with strict_device():`` a tensor that swarm-rl code creates without
     ``device=`` is a ``meta`` tensor, and the first torch operation that receives it raises
     a RuntimeError naming the line that created it (a meta tensor has no data: without the
-    check, indexing a real tensor with one would return garbage instead of failing)."""
+    check, indexing a real tensor with one would return garbage instead of failing). Meta
+    tensors of others (``torch.export`` traces with them) pass."""
 
     def __torch_function__(self, func, types, args=(), kwargs=None):
         kwargs = kwargs or {}
-        meta = next((t for t in _tensors((args, kwargs)) if t.device.type == "meta"), None)
-        if meta is not None and func is not torch.Tensor.__repr__:  # a traceback may print it
-            origin = getattr(meta, "_device_less_at", "an unknown place")
+        ours = next((t for t in _tensors((args, kwargs)) if hasattr(t, "_device_less_at")), None)
+        if ours is not None and func is not torch.Tensor.__repr__:  # a traceback may print it
+            origin = ours._device_less_at
             name = getattr(func, "__qualname__", None) or getattr(func, "__name__", repr(func))
             raise RuntimeError(f"strict_device: a tensor created without device= at {origin} reached {name}")
         caller = sys._getframe(1)

@@ -123,7 +123,7 @@ def export_agent(checkpoint: str | Path, out: str | Path, *, format: str | None 
     payload = ckpt.load(checkpoint, require=ckpt.POLICY_FIELDS)
     net = ckpt.build_net(payload).requires_grad_(False)
     agent = AgentNet(net).eval()
-    example = (torch.zeros(net.obs_dim), torch.zeros(*net.inflow_shape))
+    example = (torch.zeros(net.obs_dim, device="cpu"), torch.zeros(*net.inflow_shape, device="cpu"))  # a CPU program
     out.parent.mkdir(parents=True, exist_ok=True)
     _save_program(agent, example, out, format)
     meta = agent_metadata(payload, net, format=format, program=out, source=Path(checkpoint))

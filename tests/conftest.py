@@ -1,3 +1,5 @@
+import os
+
 import pytest
 
 from swarm_rl import numerics
@@ -10,6 +12,20 @@ import torch  # noqa: E402
 @pytest.fixture(autouse=True)
 def _one_thread():
     torch.set_num_threads(1)
+
+
+@pytest.fixture(autouse=True)
+def _strict_device_everywhere():
+    """``SWARM_RL_STRICT_DEVICE=1 pytest``: every test inside ``strict_device`` (swarm-rl's
+    device-less tensors on meta, failing at first use; tests that start subprocesses check
+    only their own process)."""
+    if os.environ.get("SWARM_RL_STRICT_DEVICE") != "1":
+        yield
+        return
+    from swarm_rl.devices import strict_device
+
+    with strict_device():
+        yield
 
 
 @pytest.fixture

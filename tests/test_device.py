@@ -7,6 +7,8 @@ without ``device=`` is a ``meta`` tensor that fails at its first use (so a forgo
 skipped where none is available. ``pytest -m device`` runs only these tests.
 """
 
+import os
+
 import pytest
 import torch
 from tensordict import TensorDictBase
@@ -175,6 +177,8 @@ def _planted(source: str):
 
 
 def test_strict_device_catches_a_planted_device_less_tensor(monkeypatch):
+    if os.environ.get("SWARM_RL_STRICT_DEVICE") == "1":
+        pytest.skip("compares with the code outside strict_device, which conftest's strict mode wraps")
     planted = _planted("def planted(x):\n    return x + torch.zeros(x.shape)\n")
     x = torch.ones(3, device="cpu")
     assert torch.equal(planted(x), x)  # on the CPU the bug is invisible
