@@ -31,7 +31,7 @@ def opposite_observation(num_bins: int, first: int) -> torch.Tensor:
     -> [P]
     """
     sectors = num_bins - 1
-    obs = torch.zeros(num_bins)
+    obs = torch.zeros(num_bins, device="cpu")
     obs[first] = obs[1 + (first - 1 + sectors // 2) % sectors] = 1.0
     return obs
 
@@ -65,7 +65,7 @@ def intent_alignment(dq: torch.Tensor, channels: torch.Tensor, *, min_radius: fl
     keep = (c1 ** 2 + c2 ** 2).sqrt() >= min_radius
     alpha = torch.atan2(c2, c1)[keep].double()  # [N]
     best = dq[..., 1:].argmax(-1)[keep]  # [N] sector index 0..S-1
-    angles = torch.arange(sectors, dtype=torch.float64) * (2 * math.pi / sectors)
+    angles = torch.arange(sectors, dtype=torch.float64, device=alpha.device) * (2 * math.pi / sectors)
 
     def score(table: torch.Tensor) -> tuple[float, int, float]:
         theta = table[best]
@@ -74,7 +74,8 @@ def intent_alignment(dq: torch.Tensor, channels: torch.Tensor, *, min_radius: fl
         return mean.abs().item(), s, math.degrees(torch.angle(mean).item())
 
     r, sign, offset = score(angles)
-    null = torch.tensor([score(angles[torch.randperm(sectors, generator=generator)])[0] for _ in range(permutations)])
+    null = torch.tensor([score(angles[torch.randperm(sectors, generator=generator, device=generator.device)])[0]
+                         for _ in range(permutations)], device="cpu")
     return {"R": r, "sign": sign, "offset_deg": offset, "p_value": (1 + (null >= r).sum().item()) / (1 + permutations),
             "null_95": null.quantile(0.95).item(), "distinct_actions": int(best.unique().numel()), "points": int(keep.sum())}
 
@@ -82,8 +83,8 @@ def intent_alignment(dq: torch.Tensor, channels: torch.Tensor, *, min_radius: fl
 def run(out_dir: Path, settings: Settings) -> dict:
     t0 = time.perf_counter()
     sweep = SWEEP_QUICK if settings.quick else SWEEP_FULL
-    channels = torch.linspace(-LIMIT, LIMIT, 11 if settings.quick else POINTS)
-    generator = torch.Generator().manual_seed(settings.seed)
+    channels = torch.linspace(-LIMIT, LIMIT, 11 if settings.quick else POINTS, device="cpu")
+    generator = torch.Generator(device="cpu").manual_seed(settings.seed)
     results, figures, infos = [], [], []
     for seed in sweep["seeds"]:
         path = member(out_dir, settings, n=2, seed=seed, iterations=sweep["iterations"])
@@ -93,7 +94,7 @@ def run(out_dir: Path, settings: Settings) -> dict:
         for first in range(1, 1 + (net.num_bins - 1) // 2):
             obs = opposite_observation(net.num_bins, first)
             q = action_probabilities(net, obs, channels)
-            q0 = action_probabilities(net, obs, torch.zeros(1))[0, 0]
+            q0 = action_probabilities(net, obs, torch.zeros(1, device="cpu"))[0, 0]
             stats = intent_alignment(q - q0, channels, min_radius=MIN_RADIUS, generator=generator,
                                      permutations=200 if settings.quick else PERMUTATIONS)
             results.append({"training_seed": seed, "bins": [first, int(obs.nonzero()[1])], **stats})

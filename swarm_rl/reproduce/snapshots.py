@@ -52,7 +52,7 @@ def run(out_dir: Path, settings: Settings) -> dict:
         times[name] = episodes.times.tolist()
     folder = Path(out_dir) / NAME
     grid = frame_grid(frames, size["steps"], folder / "snapshots.png", env=env)
-    reference = torch.tensor(times["centralized"])
+    reference = torch.tensor(times["centralized"], device="cpu")
     horizon = int(2 * reference.nan_to_num(len(diameters["centralized"]) - 1).max().item())
     gaps = {n: diameter_gap(diameters[n], diameters["centralized"], horizon) for n in POLICIES}
     curves = _plot_diameters(diameters, folder / "diameters.png", agents=size["agents"])
