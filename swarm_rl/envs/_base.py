@@ -53,8 +53,10 @@ class SwarmEnv(EnvBase):
             ``H`` further consecutive steps (a swarm that meets and breaks apart starts
             over), so that training sees, and the expert labels, swarms that must stay met.
             The count is emitted as ``goal_steps``.
-        device: torch device of every tensor.
-        seed: seed of the environment's ``torch.Generator`` (random if ``None``).
+        device: torch device of every tensor the env emits and keeps.
+        seed: seed of the environment's ``torch.Generator`` (random if ``None``). The
+            generator is a CPU one on every device: initial states are drawn (and
+            resampled) on the CPU and then moved, so a seed gives the same starts on a GPU.
     """
 
     batch_locked = True
@@ -111,14 +113,14 @@ class SwarmEnv(EnvBase):
         self.expert_labels = bool(expert_labels)
         self.max_resample = max_resample
         self.action_centres = action_centres(
-            r_in=self.r_in, d_lim=self.d_lim, num_sectors=num_sectors
-        ).to(self.device)
+            r_in=self.r_in, d_lim=self.d_lim, num_sectors=num_sectors, device=self.device
+        )
         self._make_specs()
         self._physics: TensorDict | None = None
         self._last: TensorDict | None = None  # the last output, reused by partial resets
         self.rng: torch.Generator | None = None
         if seed is None:
-            seed = int(torch.empty((), dtype=torch.int64).random_().item())
+            seed = int(torch.empty((), dtype=torch.int64, device="cpu").random_().item())
         self.set_seed(seed)
 
     # ----- task hooks --------------------------------------------------------------
@@ -213,7 +215,7 @@ class SwarmEnv(EnvBase):
 
     # ----- seeding and sampling ----------------------------------------------------
     def _set_seed(self, seed: int | None) -> None:
-        self.rng = torch.Generator(device=self.device)
+        self.rng = torch.Generator(device="cpu")  # the same starts on every device
         self.rng.manual_seed(int(seed) if seed is not None else torch.seed())
 
     def _sample_valid(self, n: int) -> TensorDict:
