@@ -13,6 +13,8 @@ ACTION = (AGENTS, "action")  # [*B, K] index of the chosen action centre
 EXPERT_ACTION = (AGENTS, "expert_action")  # [*B, K] the centralized expert's label
 ADJACENCY = (AGENTS, "adjacency")  # [*B, K, K] bool, i sees j
 NEIGHBOUR_BINS = (AGENTS, "neighbour_bins")  # [*B, K, K] bin of j in i's view, P = none
+# (sparse layout, swarm_rl.envs.neighbours: [*B, K, D], the bin of neighbours[..., i, d])
+NEIGHBOURS = (AGENTS, "neighbours")  # [*B, K, D] int64 neighbour lists, ascending, K = padding
 MESSAGE = (AGENTS, "message")  # recurrent message state (primed by the policy)
 REWARD = (AGENTS, "reward")  # [*B, K, 1]
 RELATIVE_POSITIONS = (AGENTS, "relative_positions")  # [*B, K, K, 2] j seen from i (noisy views only)

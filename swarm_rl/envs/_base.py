@@ -26,7 +26,11 @@ from torchrl.envs import EnvBase
 from swarm_rl import keys
 from swarm_rl.envs import checks, rewards
 from swarm_rl.envs.dynamics import clip_norm, double_integrator, pd_control
-from swarm_rl.envs.geometry import action_centres, num_bins
+from swarm_rl.envs.geometry import action_centres, is_connected, num_bins
+from swarm_rl.envs.neighbours import is_connected_lists, widen_lists
+
+NEIGHBOUR_LAYOUTS = ("dense", "sparse", "auto")
+AUTO_SPARSE_FROM = 200  # "auto": the sparse layout from this many agents on (benchmarks/env_throughput.py)
 
 
 class SwarmEnv(EnvBase):
@@ -48,6 +52,13 @@ class SwarmEnv(EnvBase):
             not hold (default 1; the tasks add their own terms, :mod:`swarm_rl.envs.rewards`).
         expert_labels: emit the centralized expert's action at every step.
         max_resample: rounds of rejection sampling before a reset gives up.
+        neighbours: how the graph is computed and emitted. ``"dense"``: ``adjacency`` and
+            ``neighbour_bins`` as ``[K, K]`` tensors (``K^2`` time and memory);
+            ``"sparse"``: a cell list (``O(K * degree)``) and neighbour lists,
+            ``("agents", "neighbours")`` and ``neighbour_bins`` of shape ``[K, D]`` with ``D``
+            the batch's largest degree, no ``adjacency`` (:mod:`swarm_rl.envs.neighbours`);
+            ``"auto"`` (default): sparse from ``K = AUTO_SPARSE_FROM`` on. Both give the same
+            observations, goals, labels and (through :func:`~swarm_rl.modules.route`) messages.
         goal_hold: ``0`` (default) terminates an episode at the first step at which its goal
             holds (the paper's ``t_RV``, ``t_PA``); ``H > 0`` only once the goal has held for
             ``H`` further consecutive steps (a swarm that meets and breaks apart starts
@@ -80,6 +91,7 @@ class SwarmEnv(EnvBase):
         expert_labels: bool = True,
         max_resample: int = 1000,
         goal_hold: int = 0,
+        neighbours: str = "auto",
         device: torch.device | str | None = None,
         seed: int | None = None,
     ):
@@ -97,6 +109,9 @@ class SwarmEnv(EnvBase):
         if not isinstance(goal_hold, int) or goal_hold < 0:
             raise ValueError(f"goal_hold must be an integer >= 0, got {goal_hold!r}")
         self.goal_hold = goal_hold
+        if neighbours not in NEIGHBOUR_LAYOUTS:
+            raise ValueError(f"neighbours must be one of {', '.join(NEIGHBOUR_LAYOUTS)}, got {neighbours!r}")
+        self.sparse = neighbours == "sparse" or (neighbours == "auto" and num_agents >= AUTO_SPARSE_FROM)
         self.step_penalty = checks.non_negative("step_penalty", step_penalty)
         super().__init__(device=device or "cpu", batch_size=checks.batch_size(batch_size))
         self.num_agents = num_agents
@@ -142,7 +157,8 @@ class SwarmEnv(EnvBase):
         raise NotImplementedError
 
     def _observe(self, state: TensorDict, failed: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        """Per-agent ``observation``, ``adjacency``, ``neighbour_bins``; ``goal`` ([n] bool);
+        """Per-agent ``observation``, ``adjacency``, ``neighbour_bins`` (sparse layout:
+        ``neighbours`` and ``neighbour_bins``, :attr:`sparse`); ``goal`` ([n] bool);
         and the task's root metrics (each [n, 1]) of a batch of states. ``failed`` [n, K]
         marks failed agents (tasks with ``supports_failures`` only)."""
         raise NotImplementedError
@@ -154,6 +170,10 @@ class SwarmEnv(EnvBase):
         """[n, 1] team reward of arriving in ``state`` (metrics ``obs``) from the output
         ``previous`` (``None`` at a reset, where the reward is never emitted)."""
         return rewards.step_penalty(terminated, self.step_penalty)
+
+    def _connected(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """[n] bool: is the agents' graph of each observed state connected (either layout)?"""
+        return is_connected_lists(obs["neighbours"]) if self.sparse else is_connected(obs["adjacency"])
 
     def _control(self, state: TensorDict, offsets: torch.Tensor) -> torch.Tensor:
         return pd_control(offsets, state["velocities"], kp=self.kp, kd=self.kd)
@@ -173,11 +193,13 @@ class SwarmEnv(EnvBase):
     # ----- specs -------------------------------------------------------------------
     def _make_specs(self) -> None:
         k, p = self.num_agents, self.num_bins
-        agents = {
-            "observation": Bounded(0, k, shape=(k, self._observation_dim()), dtype=torch.float32),
-            "adjacency": Binary(n=k, shape=(k, k), dtype=torch.bool),
-            "neighbour_bins": Categorical(p + 1, shape=(k, k), dtype=torch.int64),
-        }
+        agents = {"observation": Bounded(0, k, shape=(k, self._observation_dim()), dtype=torch.float32)}
+        if self.sparse:  # neighbour lists of a width D that changes with the swarm's degree
+            agents["neighbours"] = Categorical(k + 1, shape=(k, -1), dtype=torch.int64)
+            agents["neighbour_bins"] = Categorical(p + 1, shape=(k, -1), dtype=torch.int64)
+        else:
+            agents["adjacency"] = Binary(n=k, shape=(k, k), dtype=torch.bool)
+            agents["neighbour_bins"] = Categorical(p + 1, shape=(k, k), dtype=torch.int64)
         if self.expert_labels:
             agents["expert_action"] = Categorical(p, shape=(k,), dtype=torch.int64)
         state = {name: Unbounded(shape=(k, 2), dtype=torch.float32) for name in self._state_keys()}
@@ -262,6 +284,8 @@ class SwarmEnv(EnvBase):
             self._physics, out = fresh, fresh_out
         else:  # only the reset rows are observed (and labelled) again
             physics, out = self._physics.clone(), self._last.clone()
+            if self.sparse:  # one list width for the kept and the fresh rows
+                out, fresh_out = self._widened(out, fresh_out)
             physics[rows], out[rows] = fresh, fresh_out
             self._physics = physics
         self._last = out
@@ -291,6 +315,16 @@ class SwarmEnv(EnvBase):
         self._last = self._output(physics, failed, previous=self._last)
         return self._last
 
+    def _widened(self, *outputs: TensorDict) -> list[TensorDict]:
+        """The outputs with their neighbour lists padded to the widest of them."""
+        width = max(out[keys.NEIGHBOURS].shape[-1] for out in outputs)
+        widened = []
+        for out in outputs:
+            lists = widen_lists(out[keys.NEIGHBOURS], out[keys.NEIGHBOUR_BINS], width=width,
+                                num_agents=self.num_agents, num_bins=self.num_bins)
+            widened.append(out.update(dict(zip((keys.NEIGHBOURS, keys.NEIGHBOUR_BINS), lists))))
+        return widened
+
     def _failures(self, tensordict: TensorDictBase | None) -> torch.Tensor | None:
         """The failure steps [B, K] handed in with a reset or a step, if any."""
         if tensordict is None:
@@ -314,7 +348,8 @@ class SwarmEnv(EnvBase):
             terminated = run > self.goal_hold
         truncated = state["step_count"] >= self.horizon
         k = self.num_agents
-        agents = {name: obs.pop(name) for name in ("observation", "adjacency", "neighbour_bins")}
+        graph = ("neighbours", "neighbour_bins") if self.sparse else ("adjacency", "neighbour_bins")
+        agents = {name: obs.pop(name) for name in ("observation", *graph)}
         agents["reward"] = self._reward(state, obs, terminated, previous).unsqueeze(-2).expand(-1, k, 1)
         if self.expert_labels:
             agents["expert_action"] = self._expert(state, failed)

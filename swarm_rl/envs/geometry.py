@@ -127,15 +127,41 @@ def visible_bins(
     col = row.div(k, rounding_mode="floor") * m + (edges - row * m)  # flat (batch, point) index
     seen, origin = points.reshape(-1, 2).index_select(0, col), origins.reshape(-1, 2).index_select(0, row)
     ex, ey = seen[:, 0] - origin[:, 0], seen[:, 1] - origin[:, 1]
-    edge_bins = _bin_index(ex, ey, ex * ex + ey * ey, r_in, num_sectors)  # [E]
+    edge_bins, counts = edge_bins_and_counts(
+        ex, ey, row, col, num_rows=visible[..., 0].numel(), r_in=r_in, num_sectors=num_sectors,
+        groups=groups, num_groups=num_groups,
+    )
     bins = torch.full(visible.shape, p, dtype=torch.int64, device=visible.device)
     bins.view(-1).index_copy_(0, edges, edge_bins)
+    return BinnedView(sq, visible, bins, counts.view(*visible.shape[:-1], -1))
 
+
+def edge_bins_and_counts(
+    ex: torch.Tensor,
+    ey: torch.Tensor,
+    row: torch.Tensor,
+    col: torch.Tensor,
+    *,
+    num_rows: int,
+    r_in: float,
+    num_sectors: int,
+    groups: torch.Tensor | None = None,
+    num_groups: int = 1,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The bin rule and the per-bin counts on an edge list of visible pairs.
+
+    ``(ex, ey)`` [E] is the offset of the point ``col`` (flat ``(batch, point)`` index)
+    seen from the origin ``row`` (flat ``(batch, origin)`` index, ``< num_rows``);
+    ``groups`` [*B, M] splits the counts as in :func:`visible_bins`.
+
+    -> bins [E] int64, counts [num_rows, num_groups * P] float32
+    """
+    p = 1 + num_sectors
+    edge_bins = _bin_index(ex, ey, ex * ex + ey * ey, r_in, num_sectors)  # [E]
     channel = edge_bins if groups is None else edge_bins + p * groups.reshape(-1).index_select(0, col)
     width = num_groups * p
-    counts = torch.bincount(row * width + channel, minlength=visible[..., 0].numel() * width)
-    counts = counts.to(torch.float32).view(*visible.shape[:-1], width)
-    return BinnedView(sq, visible, bins, counts)
+    counts = torch.bincount(row * width + channel, minlength=num_rows * width)
+    return edge_bins, counts.to(torch.float32).view(num_rows, width)
 
 
 def masked_bins(bins: torch.Tensor, visible: torch.Tensor, num_bins: int) -> torch.Tensor:

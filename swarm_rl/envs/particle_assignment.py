@@ -11,7 +11,14 @@ from torchrl.data import Unbounded
 from swarm_rl.envs._base import SwarmEnv
 from swarm_rl.envs.checks import non_negative, positive
 from swarm_rl.envs.dynamics import pd_control, repulsion
-from swarm_rl.envs.geometry import is_connected, pairwise_squared_distances, visibility, visible_bins
+from swarm_rl.envs.geometry import (
+    edge_bins_and_counts,
+    is_connected,
+    pairwise_squared_distances,
+    visibility,
+    visible_bins,
+)
+from swarm_rl.envs.neighbours import is_connected_pairs, neighbour_view, radius_pairs, within
 from swarm_rl.envs.rewards import assignment_reward
 from swarm_rl.envs.starts import sample_disc
 from swarm_rl.experts.laws import assignment_expert
@@ -94,13 +101,18 @@ class ParticleAssignmentEnv(SwarmEnv):
 
     def _acceptable(self, state, obs) -> torch.Tensor:
         targets = state["targets"]
-        target_graph = visibility(pairwise_squared_distances(targets), self.d_lim, exclude_self=True)
+        if self.sparse:
+            pairs = radius_pairs(targets, radius=self.d_lim)
+            targets_connected = is_connected_pairs(pairs, batch=tuple(targets.shape[:-2]), num_agents=self.num_agents)
+        else:
+            target_graph = visibility(pairwise_squared_distances(targets), self.d_lim, exclude_self=True)
+            targets_connected = is_connected(target_graph)
         sees_target = obs["observation"][..., self.num_bins :].sum((-2, -1)) > 0
-        return (
-            is_connected(obs["adjacency"]) & is_connected(target_graph) & sees_target & ~obs["goal"]
-        )
+        return self._connected(obs) & targets_connected & sees_target & ~obs["goal"]
 
     def _observe(self, state: TensorDict, failed: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        if self.sparse:
+            return self._observe_sparse(state)
         geometry = {"d_lim": self.d_lim, "r_in": self.r_in, "num_sectors": self.num_sectors}
         agents = visible_bins(state["positions"], **geometry)  # [B, K, K] graph, [B, K, P] counts
         sq_t = pairwise_squared_distances(state["positions"], state["targets"])  # [B, K, M]
@@ -117,10 +129,32 @@ class ParticleAssignmentEnv(SwarmEnv):
             "goal": covered.all(-1),
         }
 
+    def _observe_sparse(self, state: TensorDict) -> dict[str, torch.Tensor]:
+        """:meth:`_observe` from cell lists: the agents' neighbour lists, and the agent-target
+        pairs within ``max(d_lim, eps)`` for the cover test and the target counts."""
+        positions, targets = state["positions"], state["targets"]
+        geometry = {"r_in": self.r_in, "num_sectors": self.num_sectors}
+        agents = neighbour_view(positions, d_lim=self.d_lim, **geometry)
+        near = radius_pairs(positions, targets, radius=max(self.d_lim, self.eps))
+        n, k = positions.shape[0], self.num_agents
+        covered = torch.zeros(n * k, dtype=torch.bool, device=positions.device)
+        covered[near.col[near.sq < self.eps * self.eps]] = True
+        covered = covered.view(n, k)  # [B, M]
+        seen = within(near, self.d_lim)
+        _, counts = edge_bins_and_counts(seen.dx, seen.dy, seen.row, seen.col, num_rows=n * k, **geometry,
+                                         groups=(~covered).long(), num_groups=2)
+        return {
+            "observation": torch.cat([agents.counts, counts.view(n, k, -1)], dim=-1),
+            "neighbours": agents.neighbours,
+            "neighbour_bins": agents.bins,
+            "num_covered": covered.sum(-1, keepdim=True),
+            "goal": covered.all(-1),
+        }
+
     def _control(self, state: TensorDict, offsets: torch.Tensor) -> torch.Tensor:
         pd = pd_control(offsets, state["velocities"], kp=self.kp, kd=self.kd)
         return pd + repulsion(
-            state["positions"], safety_radius=self.safety_radius, gain=self.repulsion_gain
+            state["positions"], safety_radius=self.safety_radius, gain=self.repulsion_gain, sparse=self.sparse
         )
 
     def _reward(self, state, obs, terminated, previous) -> torch.Tensor:

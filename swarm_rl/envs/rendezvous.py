@@ -8,7 +8,8 @@ from torchrl.data import Unbounded
 
 from swarm_rl.envs._base import SwarmEnv
 from swarm_rl.envs.checks import non_negative
-from swarm_rl.envs.geometry import is_connected, visible_bins
+from swarm_rl.envs.geometry import visible_bins
+from swarm_rl.envs.neighbours import diameter_sparse, neighbour_view
 from swarm_rl.envs.rewards import rendezvous_reward
 from swarm_rl.envs.starts import check_start, sample_patch, sample_start
 from swarm_rl.experts.laws import rendezvous_expert
@@ -76,9 +77,11 @@ class RendezvousEnv(SwarmEnv):
         )
 
     def _acceptable(self, state, obs) -> torch.Tensor:
-        return is_connected(obs["adjacency"]) & ~obs["goal"]
+        return self._connected(obs) & ~obs["goal"]
 
     def _observe(self, state: TensorDict, failed: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        if self.sparse:
+            return self._observe_sparse(state, failed)
         view = visible_bins(
             state["positions"], d_lim=self.d_lim, r_in=self.r_in, num_sectors=self.num_sectors
         )
@@ -91,6 +94,20 @@ class RendezvousEnv(SwarmEnv):
             "observation": view.counts,  # [B, K, P]
             "adjacency": view.visible,  # [B, K, K]
             "neighbour_bins": view.bins,  # [B, K, K]
+            "diameter": diameter.unsqueeze(-1),
+            "goal": diameter <= self.eps,
+        }
+
+    def _observe_sparse(self, state: TensorDict, failed: torch.Tensor | None) -> dict[str, torch.Tensor]:
+        """:meth:`_observe` without ``K x K`` tensors: neighbour lists and the diameter of the
+        agents on the rim (:func:`~swarm_rl.envs.neighbours.diameter_sparse`)."""
+        positions = state["positions"]
+        view = neighbour_view(positions, d_lim=self.d_lim, r_in=self.r_in, num_sectors=self.num_sectors)
+        diameter = diameter_sparse(positions, None if failed is None else ~failed)  # [B]
+        return {
+            "observation": view.counts,  # [B, K, P]
+            "neighbours": view.neighbours,  # [B, K, D]
+            "neighbour_bins": view.bins,  # [B, K, D]
             "diameter": diameter.unsqueeze(-1),
             "goal": diameter <= self.eps,
         }

@@ -41,15 +41,35 @@ def assignment_expert(
     return nearest_action(goal - positions, centres)
 
 
-def _local_view(positions: torch.Tensor, adjacency: torch.Tensor, relative: torch.Tensor | None):
-    """What each agent sees: relative positions [*B, K, K, 2] (the measured ones when
-    given, e.g. noisy) and a mask of self + neighbours."""
-    eye = torch.eye(adjacency.shape[-1], dtype=torch.bool, device=adjacency.device)
+def _local_view(positions: torch.Tensor, graph: torch.Tensor, relative: torch.Tensor | None):
+    """What each agent sees: relative positions [*B, K, N, 2] (the measured ones when
+    given, e.g. noisy) and a mask [*B, K, N] of self + neighbours.
+
+    ``graph`` is the dense adjacency [*B, K, K] bool (then ``N = K``) or neighbour lists
+    [*B, K, D] int64 padded with ``K`` (the sparse layout, :mod:`swarm_rl.envs.neighbours`;
+    then ``N = D + 1``: the agent itself filed among its neighbours in index order, so that
+    both layouts present the same points in the same order)."""
+    if graph.dtype != torch.bool:
+        return _local_view_of_lists(positions, graph, relative)
+    eye = torch.eye(graph.shape[-1], dtype=torch.bool, device=graph.device)
     if relative is None:
         relative = relative_positions(positions)
     else:  # an agent knows where it is itself
         relative = torch.where(eye.unsqueeze(-1), 0.0, relative)
-    return relative, adjacency | eye
+    return relative, graph | eye
+
+
+def _local_view_of_lists(positions: torch.Tensor, neighbours: torch.Tensor, relative: torch.Tensor | None):
+    if relative is not None:
+        raise ValueError("measured offsets (relative) need the dense adjacency, not neighbour lists")
+    k = positions.shape[-2]
+    own = torch.arange(k, device=neighbours.device).expand(*neighbours.shape[:-1]).unsqueeze(-1)
+    seen = torch.cat([neighbours, own], dim=-1).sort(-1).values  # [*B, K, D + 1] ascending, K last
+    padded = torch.cat([positions, positions.new_zeros(*positions.shape[:-2], 1, 2)], dim=-2)  # [*B, K + 1, 2]
+    flat = seen.flatten(-2)  # [*B, K (D + 1)]
+    x = padded[..., 0].gather(-1, flat).view(seen.shape) - positions[..., 0].unsqueeze(-1)
+    y = padded[..., 1].gather(-1, flat).view(seen.shape) - positions[..., 1].unsqueeze(-1)
+    return torch.stack([x, y], dim=-1), seen < k
 
 
 def circumcenter_law(
@@ -61,9 +81,9 @@ def circumcenter_law(
 ) -> torch.Tensor:
     """Each agent heads for the SEC centre of itself and its visible neighbours.
 
-    positions [*B, K, 2], adjacency [*B, K, K] bool, centres [P, 2] -> [*B, K];
-    ``relative`` [*B, K, K, 2]: measured offsets of ``j`` from ``i`` to use instead of the
-    exact ones (observation noise).
+    positions [*B, K, 2], adjacency [*B, K, K] bool (or neighbour lists [*B, K, D] int64),
+    centres [P, 2] -> [*B, K]; ``relative`` [*B, K, K, 2]: measured offsets of ``j`` from
+    ``i`` to use instead of the exact ones (observation noise, dense adjacency only).
     """
     relative, seen = _local_view(positions, adjacency, relative)
     centre, _ = smallest_enclosing_circle(relative, seen)  # [*B, K, 2], agent frame
@@ -79,8 +99,9 @@ def averaging_law(
 ) -> torch.Tensor:
     """Each agent heads for the mean position of itself and its visible neighbours.
 
-    positions [*B, K, 2], adjacency [*B, K, K] bool, centres [P, 2] -> [*B, K];
-    ``relative`` as in :func:`circumcenter_law`.
+    positions [*B, K, 2], adjacency [*B, K, K] bool (or neighbour lists [*B, K, D] int64),
+    centres [P, 2] -> [*B, K]; ``relative`` as in :func:`circumcenter_law`. The two layouts
+    sum in a different order: their means agree to rounding.
     """
     relative, seen = _local_view(positions, adjacency, relative)
     weights = seen.to(relative.dtype).unsqueeze(-1)

@@ -68,11 +68,14 @@ POLICIES: dict[str, dict[str, tuple[Callable, tuple, dict]]] = {
 
 
 def make_policy(name: str, env) -> LawPolicy:
-    """The named policy for ``env``'s task (``env.task``), acting with its action centres."""
+    """The named policy for ``env``'s task (``env.task``), acting with its action centres;
+    on an env with the sparse layout (``env.sparse``) the laws read the neighbour lists."""
     available = POLICIES[env.task]
     if name not in available:
         raise ValueError(
             f"unknown policy {name!r} for task {env.task!r}; available: {', '.join(available)}"
         )
     law, in_keys, optional_keys = available[name]
+    if getattr(env, "sparse", False):  # the distributed laws read the neighbour lists instead
+        in_keys = tuple(keys.NEIGHBOURS if key == keys.ADJACENCY else key for key in in_keys)
     return LawPolicy(law, in_keys, centres=env.action_centres, name=name, optional_keys=optional_keys)

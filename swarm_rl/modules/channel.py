@@ -44,8 +44,13 @@ class MessageChannel:
     def perfect(self) -> bool:
         return self.dropout == 0.0 and self.noise == 0.0
 
-    def delivered(self, neighbour_bins: torch.Tensor, silent: torch.Tensor | None) -> torch.Tensor | None:
-        """[*B, K, K] bool, ``True`` where ``i`` receives ``j``'s message; ``None``: every link."""
+    def delivered(
+        self, neighbour_bins: torch.Tensor, silent: torch.Tensor | None, neighbours: torch.Tensor | None = None
+    ) -> torch.Tensor | None:
+        """Bool of the shape of ``neighbour_bins`` ([*B, K, K], or [*B, K, D] with the
+        neighbour lists ``neighbours``), ``True`` where ``i`` receives ``j``'s message;
+        ``None``: every link. The two layouts draw the dropout of different link sets, so
+        they lose different messages for one seed."""
         if self.dropout == 0.0 and silent is None:
             return None
         shape = neighbour_bins.shape
@@ -53,8 +58,11 @@ class MessageChannel:
         if self.dropout > 0.0:
             draw = torch.rand(shape, generator=self.generator).to(neighbour_bins.device)
             links &= draw >= self.dropout
-        if silent is not None:  # [*B, K]: sender j is silent for every receiver
+        if silent is not None and neighbours is None:  # [*B, K]: sender j is silent for every receiver
             links &= ~silent.unsqueeze(-2)
+        elif silent is not None:  # the silence of each listed neighbour (padding: not silent)
+            padded = torch.cat([silent, silent.new_zeros(*silent.shape[:-1], 1)], dim=-1)  # [*B, K + 1]
+            links &= ~padded.gather(-1, neighbours.flatten(-2)).view(shape)
         return links
 
     def corrupt(self, messages: torch.Tensor) -> torch.Tensor:
@@ -72,14 +80,17 @@ class MessageChannel:
         reduce: str,
         self_messages: bool,
         silent: torch.Tensor | None = None,
+        neighbours: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """``route`` through this channel; ``silent`` [*B, K] bool marks agents that send nothing."""
+        """``route`` through this channel; ``silent`` [*B, K] bool marks agents that send
+        nothing; ``neighbours``: the neighbour lists of the sparse layout."""
         return route(
             message_out,
             neighbour_bins,
+            neighbours=neighbours,
             reduce=reduce,
             self_messages=self_messages,
-            delivered=self.delivered(neighbour_bins, silent),
+            delivered=self.delivered(neighbour_bins, silent, neighbours),
             corrupt=None if self.noise == 0.0 else self.corrupt,
         )
 

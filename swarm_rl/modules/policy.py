@@ -112,22 +112,26 @@ class DistributedPolicyNet(nn.Module):
         inflow,
         neighbour_bins,
         *,
+        neighbours: torch.Tensor | None = None,
         channel: MessageChannel | None = None,
         silent: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """One communication cycle of the whole swarm: logits now, inflow at the next step.
 
-        observation [*B, K, obs_dim], inflow [*B, K, *inflow_shape], neighbour_bins [*B, K, K];
+        observation [*B, K, obs_dim], inflow [*B, K, *inflow_shape], neighbour_bins [*B, K, K]
+        (or, with the neighbour lists ``neighbours`` [*B, K, D], the sparse layout [*B, K, D]);
         ``channel`` (faults) and ``silent`` ([*B, K] bool, agents that send nothing) are
         optional; without them the messages go through :func:`route` unchanged.
         """
         logits, outflow = self(observation, inflow)
         reduce = AGGREGATES[self.aggregate]
         if channel is None and silent is None:
-            return logits, route(outflow, neighbour_bins, reduce=reduce, self_messages=self.self_messages)
+            return logits, route(outflow, neighbour_bins, neighbours=neighbours, reduce=reduce,
+                                 self_messages=self.self_messages)
         channel = channel or MessageChannel()
         return logits, channel(
-            outflow, neighbour_bins, reduce=reduce, self_messages=self.self_messages, silent=silent
+            outflow, neighbour_bins, reduce=reduce, self_messages=self.self_messages, silent=silent,
+            neighbours=neighbours,
         )
 
 
@@ -135,7 +139,9 @@ class MessagePassingModule(TensorDictModuleBase):
     """``DistributedPolicyNet.step`` on TensorDicts, with the message as recurrent state.
 
     An optional :class:`MessageChannel` injects communication faults; agents marked in
-    ``("agents", "failed")`` (when the key is present) send nothing.
+    ``("agents", "failed")`` (when the key is present) send nothing. Where the tensordict
+    holds neighbour lists ``("agents", "neighbours")`` (an env's sparse layout) the bins are
+    read as lists.
     """
 
     def __init__(
@@ -161,6 +167,7 @@ class MessagePassingModule(TensorDictModuleBase):
             observation,
             inflow,
             tensordict.get(keys.NEIGHBOUR_BINS),
+            neighbours=tensordict.get(keys.NEIGHBOURS, None),
             channel=self.channel,
             silent=tensordict.get(keys.FAILED, None),
         )

@@ -24,7 +24,8 @@ def unroll(net: DistributedPolicyNet, segment: TensorDictBase) -> torch.Tensor:
     Args:
         net: the distributed policy network.
         segment: TensorDict of batch shape [N, l] with ``("agents", "observation")``
-            [N, l, K, obs_dim], ``("agents", "neighbour_bins")`` [N, l, K, K],
+            [N, l, K, obs_dim], ``("agents", "neighbour_bins")`` [N, l, K, K] (or, with
+            neighbour lists ``("agents", "neighbours")`` [N, l, K, D], the sparse layout),
             ``("agents", "message")`` (only step 0 is read: the inflow the swarm started
             the segment with) and, optionally, ``"is_init"`` [N, l, 1] (an episode started
             at that step: its inflow is zero).
@@ -34,6 +35,7 @@ def unroll(net: DistributedPolicyNet, segment: TensorDictBase) -> torch.Tensor:
     """
     observation = segment.get(keys.OBSERVATION)
     bins = segment.get(keys.NEIGHBOUR_BINS)
+    lists = segment.get(keys.NEIGHBOURS, None)  # the sparse layout: bins [N, l, K, D] with lists
     is_init = segment.get(keys.IS_INIT, None)
     inflow = segment.get(keys.MESSAGE)[:, 0].detach()
     logits = []
@@ -41,7 +43,8 @@ def unroll(net: DistributedPolicyNet, segment: TensorDictBase) -> torch.Tensor:
         if is_init is not None:
             first = is_init[:, t].reshape(-1, *([1] * (inflow.ndim - 1)))
             inflow = torch.where(first, 0.0, inflow)
-        step_logits, inflow = net.step(observation[:, t], inflow, bins[:, t])
+        step_logits, inflow = net.step(observation[:, t], inflow, bins[:, t],
+                                       neighbours=None if lists is None else lists[:, t])
         logits.append(step_logits)
     return torch.stack(logits, dim=1)
 

@@ -193,8 +193,11 @@ class Faults:
             radius = self.visibility or env.d_lim
             if not env.r_in < radius <= env.d_lim:
                 raise ValueError(f"fault visibility must lie in (r_in, d_lim] = ({env.r_in}, {env.d_lim}], got {radius}")
+            if env.sparse and self.observation_noise:
+                raise ValueError("fault observation_noise needs the dense layout: --env neighbours=dense")
             out.append(NeighbourGraph(d_lim=radius, r_in=env.r_in, num_sectors=env.num_sectors,
-                                      noise=self.observation_noise, seed=seed + 1))
+                                      noise=self.observation_noise, seed=seed + 1,
+                                      neighbours="sparse" if env.sparse else "dense"))
         return out
 
     def apply(self, env, *, seed: int = 0):

@@ -8,6 +8,9 @@ the environments (:func:`swarm_rl.envs.geometry.visible_bins`), so on their own 
 reproduces their output exactly. Two fault models are options: Gaussian noise on the
 relative positions each agent measures (then ``("agents", "relative_positions")`` holds the
 noisy offsets) and a visibility radius below the one that defines the bins' geometry.
+With ``neighbours="sparse"`` it writes the sparse layout instead (neighbour lists
+``("agents", "neighbours")`` and ``neighbour_bins`` [*B, K, D], no adjacency; a cell list,
+:func:`swarm_rl.envs.neighbours.neighbour_view`), as the environments do for large swarms.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from swarm_rl.envs.geometry import (
     visibility,
     visible_bins,
 )
+from swarm_rl.envs.neighbours import neighbour_view
 from swarm_rl.transforms._specs import agent_count, finite, set_agent_entry
 
 
@@ -43,6 +47,9 @@ class NeighbourGraph(Transform):
         noise: standard deviation of the Gaussian noise on every measured offset ``j - i``
             (independent per ordered pair and step; the graph may then be asymmetric).
         seed: seed of the noise generator.
+        neighbours: ``"dense"`` (default) or ``"sparse"``: the layout of the graph it writes
+            (the env's ``sparse`` attribute says which one an env emits). Observation noise
+            needs the dense layout.
     """
 
     def __init__(
@@ -55,6 +62,7 @@ class NeighbourGraph(Transform):
         observation_key=keys.OBSERVATION,
         noise: float = 0.0,
         seed: int = 0,
+        neighbours: str = "dense",
     ):
         if not (isinstance(d_lim, (int, float)) and d_lim > 0):
             raise ValueError(f"d_lim must be a positive number, got {d_lim!r}")
@@ -64,7 +72,12 @@ class NeighbourGraph(Transform):
             raise ValueError(f"num_sectors must be an integer >= 1, got {num_sectors!r}")
         if not (isinstance(noise, (int, float)) and noise >= 0):
             raise ValueError(f"noise must be a standard deviation >= 0, got {noise!r}")
-        out_keys = [observation_key, keys.ADJACENCY, keys.NEIGHBOUR_BINS]
+        if neighbours not in ("dense", "sparse"):
+            raise ValueError(f"neighbours must be 'dense' or 'sparse', got {neighbours!r}")
+        self.sparse = neighbours == "sparse"
+        if self.sparse and noise > 0:
+            raise ValueError("noise (observation noise) needs neighbours='dense'")
+        out_keys = [observation_key, keys.NEIGHBOURS if self.sparse else keys.ADJACENCY, keys.NEIGHBOUR_BINS]
         if noise > 0:
             out_keys.append(keys.RELATIVE_POSITIONS)
         super().__init__(in_keys=[positions_key], out_keys=out_keys)
@@ -77,6 +90,9 @@ class NeighbourGraph(Transform):
         """positions [*B, K, 2] -> the out-keys' values."""
         geometry = {"r_in": self.r_in, "num_sectors": self.num_sectors}
         observation_key, adjacency_key, bins_key = self.out_keys[:3]
+        if self.sparse:
+            view = neighbour_view(positions, d_lim=self.d_lim, **geometry)
+            return {observation_key: view.counts, adjacency_key: view.neighbours, bins_key: view.bins}
         if self.noise == 0:
             view = visible_bins(positions, d_lim=self.d_lim, **geometry)
             return {observation_key: view.counts, adjacency_key: view.visible, bins_key: view.bins}
@@ -107,10 +123,12 @@ class NeighbourGraph(Transform):
         observation_key, adjacency_key, bins_key = self.out_keys[:3]
         set_agent_entry(observation_spec, observation_key,
                         Bounded(0, k, shape=(*batch, k, p), dtype=torch.float32, device=device))
-        set_agent_entry(observation_spec, adjacency_key,
-                        Binary(n=k, shape=(*batch, k, k), dtype=torch.bool, device=device))
+        width = -1 if self.sparse else k  # neighbour lists: as wide as the largest degree
+        graph = (Categorical(k + 1, shape=(*batch, k, -1), dtype=torch.int64, device=device) if self.sparse
+                 else Binary(n=k, shape=(*batch, k, k), dtype=torch.bool, device=device))
+        set_agent_entry(observation_spec, adjacency_key, graph)
         set_agent_entry(observation_spec, bins_key,
-                        Categorical(p + 1, shape=(*batch, k, k), dtype=torch.int64, device=device))
+                        Categorical(p + 1, shape=(*batch, k, width), dtype=torch.int64, device=device))
         if self.noise > 0:
             set_agent_entry(observation_spec, keys.RELATIVE_POSITIONS,
                             Unbounded(shape=(*batch, k, k, 2), dtype=torch.float32, device=device))
@@ -118,4 +136,5 @@ class NeighbourGraph(Transform):
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(d_lim={self.d_lim}, r_in={self.r_in}, "
-                f"num_sectors={self.num_sectors}, noise={self.noise}, positions_key={self.in_keys[0]})")
+                f"num_sectors={self.num_sectors}, noise={self.noise}, positions_key={self.in_keys[0]}, "
+                f"neighbours={'sparse' if self.sparse else 'dense'!r})")
