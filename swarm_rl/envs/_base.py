@@ -131,6 +131,7 @@ class SwarmEnv(EnvBase):
         self._make_specs()
         self._physics: TensorDict | None = None
         self._last: TensorDict | None = None  # the last output, reused by partial resets
+        self._pending: tuple[torch.Tensor, TensorDict, int] | None = None  # sparse: starts drawn at a step
         self.rng: torch.Generator | None = None
         if seed is None:
             seed = int(torch.empty((), dtype=torch.int64).random_().item())
@@ -271,8 +272,11 @@ class SwarmEnv(EnvBase):
             else reset.reshape(b).to(self.device)
         )
         rows = reset.nonzero().squeeze(-1)
+        pending, self._pending = self._pending, None
         if kwargs.get("set_state") and tensordict is not None and keys.POSITIONS in tensordict.keys(True):
             fresh = self._given_states(tensordict, rows)
+        elif pending is not None and torch.equal(pending[0], rows):
+            fresh = pending[1].clone()  # drawn when these episodes ended (see _draw_next_starts)
         else:
             fresh = self._sample_valid(len(rows))
         fresh["step_count"] = torch.zeros(len(rows), 1, dtype=torch.int64, device=self.device)
@@ -312,12 +316,27 @@ class SwarmEnv(EnvBase):
         physics = state.copy()  # shallow: the previous step's output keeps its tensors
         physics.update({"positions": positions, "velocities": velocities, "step_count": step_count})
         self._physics = physics
-        self._last = self._output(physics, failed, previous=self._last)
+        out = self._output(physics, failed, previous=self._last)
+        self._last = self._draw_next_starts(out) if self.sparse else out
         return self._last
 
-    def _widened(self, *outputs: TensorDict) -> list[TensorDict]:
-        """The outputs with their neighbour lists padded to the widest of them."""
-        width = max(out[keys.NEIGHBOURS].shape[-1] for out in outputs)
+    def _draw_next_starts(self, out: TensorDict) -> TensorDict:
+        """Sparse layout: draw the next starts of the episodes that are done now and pad this
+        output's neighbour lists to their width too. TorchRL merges a partial reset's rows
+        into the step's output, which needs one list width, and the width of a start is only
+        known once it is drawn. The draws are those the reset would make, in the same order,
+        so both layouts see the same starts; the reset then uses them."""
+        rows = out["done"].reshape(-1).nonzero().squeeze(-1)
+        if not len(rows):
+            return out
+        if self._pending is None or not torch.equal(self._pending[0], rows):
+            fresh = self._sample_valid(len(rows))
+            self._pending = (rows, fresh, self._observe(fresh)["neighbours"].shape[-1])
+        return self._widened(out, width=self._pending[2])[0]
+
+    def _widened(self, *outputs: TensorDict, width: int = 0) -> list[TensorDict]:
+        """The outputs with their neighbour lists padded to the widest of them (or ``width``)."""
+        width = max(width, *(out[keys.NEIGHBOURS].shape[-1] for out in outputs))
         widened = []
         for out in outputs:
             lists = widen_lists(out[keys.NEIGHBOURS], out[keys.NEIGHBOUR_BINS], width=width,
