@@ -1,10 +1,13 @@
 """Environment throughput: agent-steps per second with random actions, one thread.
 
-Every (task, K, B, labels) configuration runs in a fresh process so that its peak
-resident memory is its own. The loop is the collector's: ``step_and_maybe_reset``.
+Every (task, K, B, labels, layout) configuration runs in a fresh process so that its peak
+resident memory is its own. The loop is the collector's: ``step_and_maybe_reset``. The
+dense and the sparse neighbour layout (env option ``neighbours``) of one configuration run
+one after the other, and ``sparse/dense`` is the ratio of their agent-steps per second.
 
-    python benchmarks/env_throughput.py                      # the full grid
+    python benchmarks/env_throughput.py                      # the full grid, both layouts
     python benchmarks/env_throughput.py --agents 10 --batch 1024 --tasks rendezvous
+    python benchmarks/env_throughput.py --scaling            # K = 10 .. 10,000, no labels
 """
 
 from __future__ import annotations
@@ -16,16 +19,21 @@ import resource
 import time
 
 
-def _measure(task: str, k: int, b: int, labels: bool, seconds: float, queue) -> None:
+SCALING_AGENTS = [10, 100, 1000, 3000, 10000]
+
+
+def _measure(task: str, k: int, b: int, labels: bool, layout: str, seconds: float, queue) -> None:
     import torch
 
     torch.set_num_threads(1)
     from swarm_rl import keys
     from swarm_rl.envs import make_env
 
-    env = make_env(task, num_agents=k, batch_size=[b], seed=0, expert_labels=labels)
+    env = make_env(task, num_agents=k, batch_size=[b], seed=0, expert_labels=labels, neighbours=layout)
     gen = torch.Generator().manual_seed(0)
+    start = time.perf_counter()
     td = env.reset()
+    reset_s = time.perf_counter() - start
 
     def step(td):
         td.set(keys.ACTION, torch.randint(env.num_bins, (b, k), generator=gen))
@@ -40,13 +48,13 @@ def _measure(task: str, k: int, b: int, labels: bool, seconds: float, queue) -> 
         steps += 1
     rss_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     queue.put({"steps_per_s": steps / elapsed, "agent_steps_per_s": steps * k * b / elapsed,
-               "ms_per_step": 1e3 * elapsed / steps, "peak_rss_mib": rss_mib})
+               "ms_per_step": 1e3 * elapsed / steps, "peak_rss_mib": rss_mib, "reset_s": reset_s})
 
 
-def measure(task: str, k: int, b: int, labels: bool, seconds: float) -> dict:
+def measure(task: str, k: int, b: int, labels: bool, layout: str, seconds: float) -> dict:
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
-    proc = ctx.Process(target=_measure, args=(task, k, b, labels, seconds, queue))
+    proc = ctx.Process(target=_measure, args=(task, k, b, labels, layout, seconds, queue))
     proc.start()
     result = queue.get()
     proc.join()
@@ -60,33 +68,52 @@ def _ints(text: str) -> list[int]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--tasks", default="rendezvous,particle_assignment")
-    parser.add_argument("--agents", type=_ints, default=[10, 100, 1000])
-    parser.add_argument("--batch", type=_ints, default=[1, 32, 1024])
+    parser.add_argument("--agents", type=_ints, help="K values (default 10,100,1000; --scaling: 10 .. 10,000)")
+    parser.add_argument("--batch", type=_ints, help="B values (default 1,32,1024; --scaling: 1,32)")
     parser.add_argument("--seconds", type=float, default=2.0, help="timed duration per configuration")
     parser.add_argument("--max-pairs", type=float, default=4e7,
-                        help="skip configurations with more than this many agent pairs (B K^2)")
+                        help="skip dense configurations with more than this many agent pairs (B K^2)")
     parser.add_argument("--max-label-agents", type=int, default=200_000,
                         help="skip labelled particle-assignment runs with more agents (B K) than this")
+    parser.add_argument("--neighbours", default="dense,sparse",
+                        help="comma-separated layouts (env option neighbours): dense, sparse, auto")
+    parser.add_argument("--labels", choices=["no", "yes", "both"],
+                        help="with or without the expert's labels (default both; --scaling: no)")
+    parser.add_argument("--scaling", action="store_true",
+                        help=f"the scaling grid: K = {SCALING_AGENTS}, B = 1 and 32, no labels")
     args = parser.parse_args()
+    if args.agents is None:
+        args.agents = SCALING_AGENTS if args.scaling else [10, 100, 1000]
+    if args.batch is None:
+        args.batch = [1, 32] if args.scaling else [1, 32, 1024]
+    if args.labels is None:
+        args.labels = "no" if args.scaling else "both"
+    layouts = args.neighbours.split(",")
+    label_options = {"no": (False,), "yes": (True,), "both": (False, True)}[args.labels]
 
     print(f"machine: {platform.machine()}, {platform.processor() or 'unknown cpu'}, "
           f"python {platform.python_version()}, 1 torch thread")
-    print("| task | K | B | expert labels | agent-steps/s | ms/step | peak RSS MiB |")
-    print("|---|---:|---:|---|---:|---:|---:|")
+    print("| task | K | B | expert labels | neighbours | agent-steps/s | ms/step | reset s | peak RSS MiB "
+          "| sparse/dense |")
+    print("|---|---:|---:|---|---|---:|---:|---:|---:|---:|")
     for task in args.tasks.split(","):
         for k in args.agents:
             for b in args.batch:
-                for labels in (False, True):
-                    skip = b * k * k > args.max_pairs or (
-                        labels and task == "particle_assignment" and (b * k > args.max_label_agents or k >= 1000 and b > 1)
-                    )
-                    if skip:
-                        print(f"| {task} | {k} | {b} | {'yes' if labels else 'no'} | skipped | | |", flush=True)
-                        continue
-                    r = measure(task, k, b, labels, args.seconds)
-                    print(f"| {task} | {k} | {b} | {'yes' if labels else 'no'} | "
-                          f"{r['agent_steps_per_s']:,.0f} | {r['ms_per_step']:.2f} | {r['peak_rss_mib']:.0f} |",
-                          flush=True)
+                for labels in label_options:
+                    rate = {}
+                    for layout in layouts:
+                        row = f"| {task} | {k} | {b} | {'yes' if labels else 'no'} | {layout} |"
+                        skip = (layout == "dense" and b * k * k > args.max_pairs) or (
+                            labels and task == "particle_assignment" and (b * k > args.max_label_agents or k >= 1000 and b > 1)
+                        )
+                        if skip:
+                            print(f"{row} skipped | | | | |", flush=True)
+                            continue
+                        r = measure(task, k, b, labels, layout, args.seconds)
+                        rate[layout] = r["agent_steps_per_s"]
+                        ratio = f"{rate['sparse'] / rate['dense']:.2f}" if layout == "sparse" and "dense" in rate else ""
+                        print(f"{row} {r['agent_steps_per_s']:,.0f} | {r['ms_per_step']:.2f} | {r['reset_s']:.2f} | "
+                              f"{r['peak_rss_mib']:.0f} | {ratio} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -289,3 +289,26 @@ def test_shipped_policy_evaluates_alike_in_both_layouts():
             for layout in ("dense", "sparse", "auto")}
     assert rows["dense"] == rows["sparse"] == rows["auto"]
     assert any(row["successes"] for row in rows["dense"])
+
+
+def test_a_collector_of_the_learned_policy_runs_alike_on_both_layouts():
+    from torchrl.collectors import Collector
+    from torchrl.envs import Compose, InitTracker, TransformedEnv
+
+    from swarm_rl.modules.policy import make_actor, make_primer
+
+    batches = {}
+    for layout in ("dense", "sparse"):
+        env = make_env("rendezvous", num_agents=20, batch_size=[4], seed=2, neighbours=layout, eps=2.5,
+                       expert_labels=False)
+        torch.manual_seed(1)
+        net = DistributedPolicyNet(obs_dim=P, num_bins=P, comm_size=4, hidden=(16,))
+        env = TransformedEnv(env, Compose(InitTracker(), make_primer(net, 20)))
+        collector = Collector(env, make_actor(net), frames_per_batch=120, total_frames=120,
+                              auto_register_policy_transforms=False)
+        batches[layout] = next(iter(collector))
+        collector.shutdown()
+    dense, sparse = batches["dense"], batches["sparse"]
+    assert dense["next", "done"].sum() > 0  # the batch crossed partial resets
+    for key in (keys.ACTION, ("next", *keys.OBSERVATION), ("next", *keys.MESSAGE), keys.LOGITS):
+        assert torch.equal(dense[key], sparse[key]), key
