@@ -24,6 +24,15 @@ from swarm_rl.modules.routing import route
 from swarm_rl.transforms import NeighbourGraph
 
 S, P = 8, 9
+
+
+@pytest.fixture(autouse=True, params=["cells", "all_pairs"])
+def pair_search(request, monkeypatch):
+    """Every test runs with the cell list and with the all-pairs search of small sets."""
+    from swarm_rl.envs import neighbours
+
+    monkeypatch.setattr(neighbours, "ALL_PAIRS_BELOW", 0 if request.param == "cells" else 1 << 40)
+    return request.param
 GEOMETRY = {"d_lim": 1.0, "r_in": 0.2, "num_sectors": S}
 CENTRES = action_centres(r_in=0.2, d_lim=1.0, num_sectors=S)
 
@@ -92,11 +101,12 @@ def test_points_of_another_set_match_the_dense_view_with_groups(seed, b, k, scal
     assert torch.equal(rebuilt, dense.visible)
 
 
-def test_candidate_chunks_do_not_change_the_pairs():
+def test_candidate_chunks_and_searches_do_not_change_the_pairs():
     x = _swarm(9, 2, 150, 3.0)
-    whole, pieces = radius_pairs(x, radius=1.0), radius_pairs(x, radius=1.0, chunk=64)
-    for a, b in zip(whole, pieces):
-        assert torch.equal(a, b)
+    whole = radius_pairs(x, radius=1.0, all_pairs_below=0)
+    for other in (radius_pairs(x, radius=1.0, chunk=64, all_pairs_below=0), radius_pairs(x, radius=1.0)):
+        for a, b in zip(whole, other):
+            assert torch.equal(a, b)
 
 
 @pytest.mark.parametrize("seed,b,k,scale,lattice", SWARMS)

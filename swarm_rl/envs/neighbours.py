@@ -26,9 +26,10 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from swarm_rl.envs.geometry import edge_bins_and_counts, pairwise_squared_distances
+from swarm_rl.envs.geometry import edge_bins_and_counts, pairwise_offsets, pairwise_squared_distances
 
 CANDIDATE_CHUNK = 1 << 24  # candidate pairs examined at once (bounds the cell list's memory)
+ALL_PAIRS_BELOW = 1 << 18  # fewer pairs (B K M) than this: test them all, faster than a cell list
 _CELL_MARGIN = 1e-4  # cells a little wider than the radius: rounding never hides a pair
 
 
@@ -87,9 +88,25 @@ def _strip_ranges(sorted_key: torch.Tensor, strips: torch.Tensor, num_cells: int
     return start, torch.searchsorted(sorted_key, strips + 1, right=True) - start
 
 
+def _all_pairs(o: torch.Tensor, p: torch.Tensor, radius: float, exclude_self: bool) -> Pairs:
+    """:func:`radius_pairs` of small sets by testing every pair (already in (i, j) order)."""
+    dx, dy = pairwise_offsets(o, p)  # [nb, K, M]
+    sq = dx * dx + dy * dy
+    visible = sq <= radius * radius
+    if exclude_self:
+        visible.diagonal(dim1=-2, dim2=-1).fill_(False)
+    edges = visible.reshape(-1).nonzero().squeeze(-1)
+    k, m = o.shape[1], p.shape[1]
+    row = edges.div(m, rounding_mode="floor")
+    col = row.div(k, rounding_mode="floor") * m + (edges - row * m)
+    return Pairs(row, col, *(t.reshape(-1).index_select(0, edges) for t in (dx, dy, sq)))
+
+
 def radius_pairs(origins: torch.Tensor, points: torch.Tensor | None = None, *, radius: float,
-                 chunk: int = CANDIDATE_CHUNK) -> Pairs:
-    """Every pair ``(i, j)`` with ``||points[j] - origins[i]||^2 <= radius^2`` by a cell list.
+                 chunk: int = CANDIDATE_CHUNK, all_pairs_below: int | None = None) -> Pairs:
+    """Every pair ``(i, j)`` with ``||points[j] - origins[i]||^2 <= radius^2`` by a cell list
+    (or, for fewer than ``all_pairs_below`` pairs ``B K M``, default :data:`ALL_PAIRS_BELOW`,
+    by testing them all).
 
     With ``points=None`` the pairs of the agents among themselves, ``j != i``.
 
@@ -101,6 +118,8 @@ def radius_pairs(origins: torch.Tensor, points: torch.Tensor | None = None, *, r
     o, p = origins.reshape(-1, k, 2), points.reshape(-1, m, 2)
     if o.shape[0] * k == 0 or m == 0:
         return _empty_pairs(origins)
+    if o.shape[0] * k * m < (ALL_PAIRS_BELOW if all_pairs_below is None else all_pairs_below):
+        return _all_pairs(o, p, radius, exclude_self)
     okey, pkey, width, num_cells = _cell_keys(o, p, radius * (1 + _CELL_MARGIN))
     point_key, point_order = pkey.reshape(-1).sort()  # points by cell: flat (batch, point) indices
     origin_key, origin_order = (point_key, point_order) if exclude_self else okey.reshape(-1).sort()
@@ -244,6 +263,9 @@ def diameter_sparse(positions: torch.Tensor, working: torch.Tensor | None = None
     batch, k = positions.shape[:-2], positions.shape[-2]
     x = positions.reshape(-1, k, 2)
     w = torch.ones(x.shape[:2], dtype=torch.bool, device=x.device) if working is None else working.reshape(-1, k)
+    if x.shape[0] * k * k < ALL_PAIRS_BELOW:  # small swarms: every pair, as the dense path
+        sq = torch.where(w.unsqueeze(-1) & w.unsqueeze(-2), pairwise_squared_distances(x), 0.0)
+        return sq.flatten(-2).amax(-1).sqrt().view(batch)
     weight = w.to(x.dtype).unsqueeze(-1)
     centre = (x * weight).sum(1, keepdim=True) / weight.sum(1, keepdim=True).clamp_min(1)
     r = torch.where(w, (x - centre).square().sum(-1).sqrt(), -torch.inf)  # [nb, K]
