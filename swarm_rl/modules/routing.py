@@ -8,7 +8,10 @@ agent ``i`` averages what arrives from the neighbours in each of its own bins ``
 and an empty bin receives zeros. ``reduce="sum"`` then sums the ``P`` per-bin inflows into
 one vector (the paper's rendezvous variant). The computation runs on the edge list of the
 graph, so it costs ``O(edges * n)`` and is differentiable in ``message_out``; the same
-function serves acting and the training unroll.
+function serves acting and the training unroll. The graph comes either as the dense
+``[*B, K, K]`` bins or as neighbour lists (the sparse layout of large swarms,
+:mod:`swarm_rl.envs.neighbours`); both give the same links in the same order, so the same
+inflow.
 """
 
 from __future__ import annotations
