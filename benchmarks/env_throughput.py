@@ -17,6 +17,7 @@ import multiprocessing as mp
 import platform
 import resource
 import time
+from queue import Empty
 
 
 SCALING_AGENTS = [10, 100, 1000, 3000, 10000]
@@ -56,7 +57,14 @@ def measure(task: str, k: int, b: int, labels: bool, layout: str, seconds: float
     queue = ctx.Queue()
     proc = ctx.Process(target=_measure, args=(task, k, b, labels, layout, seconds, queue))
     proc.start()
-    result = queue.get()
+    while True:  # a child that dies (an error, out of memory) ends the wait with its exit code
+        try:
+            result = queue.get(timeout=5)
+            break
+        except Empty:
+            if not proc.is_alive():
+                raise RuntimeError(f"{task} K={k} B={b} {layout}: the measuring process exited "
+                                   f"with code {proc.exitcode}") from None
     proc.join()
     return result
 
