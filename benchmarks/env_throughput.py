@@ -4,6 +4,8 @@ Every (task, K, B, labels, layout) configuration runs in a fresh process so that
 resident memory is its own. The loop is the collector's: ``step_and_maybe_reset``. The
 dense and the sparse neighbour layout (env option ``neighbours``) of one configuration run
 one after the other, and ``sparse/dense`` is the ratio of their agent-steps per second.
+``CPU ms/step`` is the process's CPU time per step (``time.process_time``): on a shared
+machine it moves less with the load than the wall time does.
 
     python benchmarks/env_throughput.py                      # the full grid, both layouts
     python benchmarks/env_throughput.py --agents 10 --batch 1024 --tasks rendezvous
@@ -43,13 +45,15 @@ def _measure(task: str, k: int, b: int, labels: bool, layout: str, seconds: floa
 
     for _ in range(3):  # warm-up
         td = step(td)
-    steps, start = 0, time.perf_counter()
+    steps, start, cpu_start = 0, time.perf_counter(), time.process_time()
     while (elapsed := time.perf_counter() - start) < seconds or steps < 5:
         td = step(td)
         steps += 1
+    cpu_ms = 1e3 * (time.process_time() - cpu_start) / steps
     rss_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     queue.put({"steps_per_s": steps / elapsed, "agent_steps_per_s": steps * k * b / elapsed,
-               "ms_per_step": 1e3 * elapsed / steps, "peak_rss_mib": rss_mib, "reset_s": reset_s})
+               "ms_per_step": 1e3 * elapsed / steps, "peak_rss_mib": rss_mib, "reset_s": reset_s,
+               "cpu_ms_per_step": cpu_ms})
 
 
 def measure(task: str, k: int, b: int, labels: bool, layout: str, seconds: float) -> dict:
@@ -101,9 +105,9 @@ def main() -> None:
 
     print(f"machine: {platform.machine()}, {platform.processor() or 'unknown cpu'}, "
           f"python {platform.python_version()}, 1 torch thread")
-    print("| task | K | B | expert labels | neighbours | agent-steps/s | ms/step | reset s | peak RSS MiB "
-          "| sparse/dense |")
-    print("|---|---:|---:|---|---|---:|---:|---:|---:|---:|")
+    print("| task | K | B | expert labels | neighbours | agent-steps/s | ms/step | CPU ms/step | reset s "
+          "| peak RSS MiB | sparse/dense |")
+    print("|---|---:|---:|---|---|---:|---:|---:|---:|---:|---:|")
     for task in args.tasks.split(","):
         for k in args.agents:
             for b in args.batch:
@@ -115,12 +119,13 @@ def main() -> None:
                             labels and task == "particle_assignment" and (b * k > args.max_label_agents or k >= 1000 and b > 1)
                         )
                         if skip:
-                            print(f"{row} skipped | | | | |", flush=True)
+                            print(f"{row} skipped | | | | | |", flush=True)
                             continue
                         r = measure(task, k, b, labels, layout, args.seconds)
                         rate[layout] = r["agent_steps_per_s"]
                         ratio = f"{rate['sparse'] / rate['dense']:.2f}" if layout == "sparse" and "dense" in rate else ""
-                        print(f"{row} {r['agent_steps_per_s']:,.0f} | {r['ms_per_step']:.2f} | {r['reset_s']:.2f} | "
+                        print(f"{row} {r['agent_steps_per_s']:,.0f} | {r['ms_per_step']:.2f} | "
+                              f"{r['cpu_ms_per_step']:.2f} | {r['reset_s']:.2f} | "
                               f"{r['peak_rss_mib']:.0f} | {ratio} |", flush=True)
 
 
