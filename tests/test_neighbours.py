@@ -322,3 +322,11 @@ def test_a_collector_of_the_learned_policy_runs_alike_on_both_layouts():
     assert dense["next", "done"].sum() > 0  # the batch crossed partial resets
     for key in (keys.ACTION, ("next", *keys.OBSERVATION), ("next", *keys.MESSAGE), keys.LOGITS):
         assert torch.equal(dense[key], sparse[key]), key
+
+
+def test_training_envs_keep_the_dense_layout():
+    from swarm_rl.trainers.config import load_config, training_params
+
+    assert training_params(load_config(["env.params.horizon=300"])) == {"horizon": 300, "neighbours": "dense"}
+    with pytest.raises(ValueError, match="env.params.neighbours: training needs the dense layout"):
+        training_params(load_config(["env.params.neighbours=sparse"]))

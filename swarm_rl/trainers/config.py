@@ -212,3 +212,14 @@ def training_starts(cfg: DictConfig) -> dict:
     if cfg.env.goal_hold:
         starts["goal_hold"] = cfg.env.goal_hold
     return starts
+
+
+def training_params(cfg: DictConfig) -> dict:
+    """``env.params`` of a training env, its graph in the dense layout: the replay buffer and
+    PPO's segments store the ``[K, K]`` neighbour bins, whose shape does not change, where the
+    sparse layout's lists change width from step to step (evaluation may use either layout)."""
+    params = dict(cfg.env.params)
+    layout = params.get("neighbours", "dense")
+    if layout != "dense":
+        raise ValueError(f"env.params.neighbours: training needs the dense layout, got {layout!r}")
+    return {**params, "neighbours": "dense"}

@@ -31,7 +31,7 @@ from swarm_rl.modules.mixture import ExpertMixture
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor, make_primer
 from swarm_rl.objectives import ImitationLoss
 from swarm_rl.trainers import checkpoint as ckpt
-from swarm_rl.trainers.config import load_config, training_starts
+from swarm_rl.trainers.config import load_config, training_params, training_starts
 from swarm_rl.trainers.replay import PackedReplayBuffer
 from swarm_rl.trainers.loop import (
     end_of_batch,
@@ -68,7 +68,7 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
 
     # ----- environment, policy, collector, loss ------------------------------------
     base_env = make_env(cfg.task, num_agents=cfg.env.num_agents, batch_size=[cfg.env.num_envs],
-                        seed=cfg.seed, expert_labels=True, **training_starts(cfg), **cfg.env.params)
+                        seed=cfg.seed, expert_labels=True, **training_starts(cfg), **training_params(cfg))
     net = DistributedPolicyNet(obs_dim=base_env.observation_dim, num_bins=base_env.num_bins,
                                comm_size=cfg.comm_size, **cfg.model)
     env = TransformedEnv(base_env, Compose(InitTracker(), make_primer(net, cfg.env.num_agents)))

@@ -32,7 +32,7 @@ from swarm_rl.modules.critic import CentralizedCritic, make_critic
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor, make_primer
 from swarm_rl.objectives.ppo import FinetuneLoss
 from swarm_rl.trainers import checkpoint as ckpt
-from swarm_rl.trainers.config import training_starts
+from swarm_rl.trainers.config import training_params, training_starts
 from swarm_rl.trainers.dagger import to_segments
 from swarm_rl.trainers.loop import (
     end_of_batch,
@@ -79,7 +79,7 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
 
     # ----- environment, policy, critic, collector, loss ------------------------------
     base_env = make_env(cfg.task, num_agents=cfg.env.num_agents, batch_size=[cfg.env.num_envs],
-                        seed=cfg.seed, expert_labels=False, **training_starts(cfg), **cfg.env.params)
+                        seed=cfg.seed, expert_labels=False, **training_starts(cfg), **training_params(cfg))
     net, reference = build_networks(cfg, base_env)
     critic = CentralizedCritic(num_agents=cfg.env.num_agents, with_targets=cfg.task == "particle_assignment",
                                hidden=list(ppo.critic_hidden))
