@@ -330,3 +330,24 @@ def test_training_envs_keep_the_dense_layout():
     assert training_params(load_config(["env.params.horizon=300"])) == {"horizon": 300, "neighbours": "dense"}
     with pytest.raises(ValueError, match="env.params.neighbours: training needs the dense layout"):
         training_params(load_config(["env.params.neighbours=sparse"]))
+
+
+def test_unrolled_segments_give_the_same_logits_in_both_layouts():
+    from tensordict import TensorDict
+
+    from swarm_rl.envs.neighbours import widen_lists
+    from swarm_rl.modules.unroll import unroll
+
+    torch.manual_seed(0)
+    net = DistributedPolicyNet(obs_dim=P, num_bins=P, comm_size=3, hidden=(8,))
+    steps = [_swarm(seed, 2, 30, 3.0) for seed in range(4)]  # [N = 2, K = 30] at l = 4 steps
+    dense = [visible_bins(x, **GEOMETRY) for x in steps]
+    views = [neighbour_view(x, **GEOMETRY) for x in steps]
+    width = max(v.neighbours.shape[-1] for v in views)  # a stored segment has one list width
+    lists = [widen_lists(v.neighbours, v.bins, width=width, num_agents=30, num_bins=P) for v in views]
+    common = {keys.OBSERVATION: torch.stack([d.counts for d in dense], 1),
+              keys.MESSAGE: torch.randn(2, 4, 30, 3), keys.IS_INIT: torch.zeros(2, 4, 1, dtype=torch.bool)}
+    segment_d = TensorDict({**common, keys.NEIGHBOUR_BINS: torch.stack([d.bins for d in dense], 1)}, batch_size=[2, 4])
+    segment_s = TensorDict({**common, keys.NEIGHBOUR_BINS: torch.stack([b for _, b in lists], 1),
+                            keys.NEIGHBOURS: torch.stack([n for n, _ in lists], 1)}, batch_size=[2, 4])
+    assert torch.equal(unroll(net, segment_d), unroll(net, segment_s))
