@@ -40,9 +40,9 @@ def main() -> None:
     start = time.time()
     for k, b in args.points:
         runs = {
-            "none (no labels)": measure("particle_assignment", k, b, False, args.seconds),
-            "cold exact": measure("particle_assignment", k, b, True, args.seconds, cold_expert=True),
-            "warm exact": measure("particle_assignment", k, b, True, args.seconds),
+            "none (no labels)": measure("particle_assignment", k, b, False, args.seconds, layout="dense"),
+            "cold exact": measure("particle_assignment", k, b, True, args.seconds, layout="dense", cold_expert=True),
+            "warm exact": measure("particle_assignment", k, b, True, args.seconds, layout="dense"),
         }
         cold = runs["cold exact"]["agent_steps_per_s"]
         for name, r in runs.items():

@@ -1,15 +1,16 @@
 """Environment throughput: agent-steps per second with random actions, one thread.
 
-Every (task, K, B, labels) configuration runs in a fresh process so that its peak
-resident memory is its own. The loop is the collector's: ``step_and_maybe_reset``.
-With ``--device cuda`` the env and the random actions live on the GPU, the clock waits
-for the GPU (``torch.cuda.synchronize``) and the memory column is the GPU's peak
-allocation (the experts' SEC runs on the GPU; the bottleneck assignment goes through
-SciPy on the CPU and back).
+Every (task, K, B, labels, layout) configuration runs in a fresh process so that its peak
+resident memory is its own. The loop is the collector's: ``step_and_maybe_reset``. The
+dense and the sparse neighbour layout (env option ``neighbours``) of one configuration run
+one after the other, and ``sparse/dense`` is the ratio of their agent-steps per second.
+``CPU ms/step`` is the process's CPU time per step (``time.process_time``): on a shared
+machine it moves less with the load than the wall time does.
 
-    python benchmarks/env_throughput.py                      # the full grid
+    python benchmarks/env_throughput.py                      # the full grid, both layouts
     python benchmarks/env_throughput.py --agents 10 --batch 1024 --tasks rendezvous
-    python benchmarks/env_throughput.py --device cuda        # the same grid on a GPU
+    python benchmarks/env_throughput.py --scaling            # K = 10 .. 10,000, no labels
+    python benchmarks/env_throughput.py --device cuda        # on a GPU (synchronised clock, peak GPU memory)
 """
 
 from __future__ import annotations
@@ -19,9 +20,14 @@ import multiprocessing as mp
 import platform
 import resource
 import time
+from queue import Empty
 
 
-def _measure(task: str, k: int, b: int, labels: bool, seconds: float, device: str, queue, cold_expert: bool = False) -> None:
+SCALING_AGENTS = [10, 100, 1000, 3000, 10000]
+
+
+def _measure(task: str, k: int, b: int, labels: bool, layout: str, seconds: float, device: str,
+             cold_expert: bool, queue) -> None:
     import torch
 
     torch.set_num_threads(1)
@@ -30,14 +36,18 @@ def _measure(task: str, k: int, b: int, labels: bool, seconds: float, device: st
 
     cuda = device.startswith("cuda")
     sync = torch.cuda.synchronize if cuda else (lambda: None)
-    env = make_env(task, num_agents=k, batch_size=[b], seed=0, expert_labels=labels, device=device)
+    env = make_env(task, num_agents=k, batch_size=[b], seed=0, expert_labels=labels, neighbours=layout,
+                   device=device)
     if cold_expert:  # the expert as it was before its warm start: one cold solve per swarm and step
         from swarm_rl.experts.laws import assignment_expert
 
         env._expert_entries = lambda state, failed, previous: {
             keys.EXPERT_ACTION: assignment_expert(state["positions"], state["targets"], env.action_centres)}
     gen = torch.Generator(device=device).manual_seed(0)
+    start = time.perf_counter()
     td = env.reset()
+    sync()
+    reset_s = time.perf_counter() - start
 
     def step(td):
         td.set(keys.ACTION, torch.randint(env.num_bins, (b, k), generator=gen, device=device))
@@ -46,25 +56,33 @@ def _measure(task: str, k: int, b: int, labels: bool, seconds: float, device: st
 
     for _ in range(3):  # warm-up
         td = step(td)
-    sync()
-    steps, start = 0, time.perf_counter()
+    steps, start, cpu_start = 0, time.perf_counter(), time.process_time()
     while (elapsed := time.perf_counter() - start) < seconds or steps < 5:
         td = step(td)
         steps += 1
         sync()
+    cpu_ms = 1e3 * (time.process_time() - cpu_start) / steps
     peak_mib = (torch.cuda.max_memory_allocated() if cuda
                 else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024) / 2**20
     queue.put({"steps_per_s": steps / elapsed, "agent_steps_per_s": steps * k * b / elapsed,
-               "ms_per_step": 1e3 * elapsed / steps, "peak_mib": peak_mib})
+               "ms_per_step": 1e3 * elapsed / steps, "peak_mib": peak_mib, "reset_s": reset_s,
+               "cpu_ms_per_step": cpu_ms})
 
 
-def measure(task: str, k: int, b: int, labels: bool, seconds: float, device: str = "cpu",
+def measure(task: str, k: int, b: int, labels: bool, seconds: float, *, layout: str = "auto", device: str = "cpu",
             cold_expert: bool = False) -> dict:
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
-    proc = ctx.Process(target=_measure, args=(task, k, b, labels, seconds, device, queue, cold_expert))
+    proc = ctx.Process(target=_measure, args=(task, k, b, labels, layout, seconds, device, cold_expert, queue))
     proc.start()
-    result = queue.get()
+    while True:  # a child that dies (an error, out of memory) ends the wait with its exit code
+        try:
+            result = queue.get(timeout=5)
+            break
+        except Empty:
+            if not proc.is_alive():
+                raise RuntimeError(f"{task} K={k} B={b} {layout}: the measuring process exited "
+                                   f"with code {proc.exitcode}") from None
     proc.join()
     return result
 
@@ -76,45 +94,54 @@ def _ints(text: str) -> list[int]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--tasks", default="rendezvous,particle_assignment")
-    parser.add_argument("--agents", type=_ints, default=[10, 100, 1000])
-    parser.add_argument("--batch", type=_ints, default=[1, 32, 1024])
+    parser.add_argument("--agents", type=_ints, help="K values (default 10,100,1000; --scaling: 10 .. 10,000)")
+    parser.add_argument("--batch", type=_ints, help="B values (default 1,32,1024; --scaling: 1,32)")
     parser.add_argument("--seconds", type=float, default=2.0, help="timed duration per configuration")
     parser.add_argument("--max-pairs", type=float, default=4e7,
-                        help="skip configurations with more than this many agent pairs (B K^2)")
+                        help="skip dense configurations with more than this many agent pairs (B K^2)")
     parser.add_argument("--max-label-agents", type=int, default=200_000,
                         help="skip labelled particle-assignment runs with more agents (B K) than this")
-    parser.add_argument("--device", default="cpu", help="torch device of the env: cpu (default), cuda, cuda:N")
+    parser.add_argument("--neighbours", default="dense,sparse",
+                        help="comma-separated layouts (env option neighbours): dense, sparse, auto")
+    parser.add_argument("--labels", choices=["no", "yes", "both"],
+                        help="with or without the expert's labels (default both; --scaling: no)")
+    parser.add_argument("--scaling", action="store_true",
+                        help=f"the scaling grid: K = {SCALING_AGENTS}, B = 1 and 32, no labels")
+    parser.add_argument("--device", default="cpu", help="torch device of the env (cpu, cuda, cuda:N)")
     args = parser.parse_args()
+    if args.agents is None:
+        args.agents = SCALING_AGENTS if args.scaling else [10, 100, 1000]
+    if args.batch is None:
+        args.batch = [1, 32] if args.scaling else [1, 32, 1024]
+    if args.labels is None:
+        args.labels = "no" if args.scaling else "both"
+    layouts = args.neighbours.split(",")
+    label_options = {"no": (False,), "yes": (True,), "both": (False, True)}[args.labels]
 
-    import torch
-
-    from swarm_rl.devices import check_device
-    from swarm_rl.numerics import cpu_model
-
-    try:
-        device = check_device(args.device, field="--device")
-    except ValueError as error:
-        parser.error(str(error))
-    gpu = f", GPU {torch.cuda.get_device_name(device)}" if device.type == "cuda" else ""
-    print(f"machine: {platform.machine()}, {cpu_model()}{gpu}, python {platform.python_version()}, "
-          f"torch {torch.__version__}, device {device}, 1 torch thread")
-    memory = "peak GPU MiB" if device.type == "cuda" else "peak RSS MiB"
-    print(f"| task | K | B | expert labels | agent-steps/s | ms/step | {memory} |")
-    print("|---|---:|---:|---|---:|---:|---:|")
+    print(f"machine: {platform.machine()}, {platform.processor() or 'unknown cpu'}, "
+          f"python {platform.python_version()}, 1 torch thread, device {args.device}")
+    print("| task | K | B | expert labels | neighbours | agent-steps/s | ms/step | CPU ms/step | reset s "
+          f"| peak {'GPU' if args.device.startswith('cuda') else 'RSS'} MiB | sparse/dense |")
+    print("|---|---:|---:|---|---|---:|---:|---:|---:|---:|---:|")
     for task in args.tasks.split(","):
         for k in args.agents:
             for b in args.batch:
-                for labels in (False, True):
-                    skip = b * k * k > args.max_pairs or (
-                        labels and task == "particle_assignment" and (b * k > args.max_label_agents or k >= 1000 and b > 1)
-                    )
-                    if skip:
-                        print(f"| {task} | {k} | {b} | {'yes' if labels else 'no'} | skipped | | |", flush=True)
-                        continue
-                    r = measure(task, k, b, labels, args.seconds, str(device))
-                    print(f"| {task} | {k} | {b} | {'yes' if labels else 'no'} | "
-                          f"{r['agent_steps_per_s']:,.0f} | {r['ms_per_step']:.2f} | {r['peak_mib']:.0f} |",
-                          flush=True)
+                for labels in label_options:
+                    rate = {}
+                    for layout in layouts:
+                        row = f"| {task} | {k} | {b} | {'yes' if labels else 'no'} | {layout} |"
+                        skip = (layout == "dense" and b * k * k > args.max_pairs) or (
+                            labels and task == "particle_assignment" and (b * k > args.max_label_agents or k >= 1000 and b > 1)
+                        )
+                        if skip:
+                            print(f"{row} skipped | | | | | |", flush=True)
+                            continue
+                        r = measure(task, k, b, labels, args.seconds, layout=layout, device=args.device)
+                        rate[layout] = r["agent_steps_per_s"]
+                        ratio = f"{rate['sparse'] / rate['dense']:.2f}" if layout == "sparse" and "dense" in rate else ""
+                        print(f"{row} {r['agent_steps_per_s']:,.0f} | {r['ms_per_step']:.2f} | "
+                              f"{r['cpu_ms_per_step']:.2f} | {r['reset_s']:.2f} | "
+                              f"{r['peak_mib']:.0f} | {ratio} |", flush=True)
 
 
 if __name__ == "__main__":
