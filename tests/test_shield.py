@@ -170,3 +170,12 @@ def test_neighbour_lists_give_the_adjacency_answer():
     sparse = link_keeping_actions(positions, velocities, lists, centres, **PARAMS)
     assert torch.equal(dense, sparse)
     assert not dense.all()  # some action is refused somewhere: the comparison means something
+
+
+def test_the_shield_runs_on_the_sparse_layout_as_on_the_dense():
+    rows = {
+        layout: evaluate(task="rendezvous", policies=["shield:averaging"], agents=[25], trials=3, seed=5,
+                         env_kwargs={"start": "rectangle", "neighbours": layout}, hold_steps=5, progress=False)
+        for layout in ("dense", "sparse")
+    }
+    assert rows["dense"] == rows["sparse"]

@@ -133,7 +133,9 @@ class ConnectivityShield(TensorDictModuleBase):
                 f"connectivity shield needs kp * (largest waypoint distance) <= u_max for its braking model, "
                 f"got {reach:.3g} > {env.u_max:.3g}"
             )
-        self.in_keys = list(dict.fromkeys([*policy.in_keys, keys.POSITIONS, keys.VELOCITIES, keys.ADJACENCY]))
+        graph = keys.NEIGHBOURS if getattr(env, "sparse", False) else keys.ADJACENCY  # the env's layout
+        self.graph_key = graph
+        self.in_keys = list(dict.fromkeys([*policy.in_keys, keys.POSITIONS, keys.VELOCITIES, graph]))
         self.out_keys = list(dict.fromkeys([*policy.out_keys, keys.ACTION]))
         self.name = f"shield:{getattr(policy, 'name', type(policy).__name__)}"
 
@@ -141,7 +143,7 @@ class ConnectivityShield(TensorDictModuleBase):
         tensordict = self.policy(tensordict)
         action = tensordict.get(keys.ACTION)
         allowed = link_keeping_actions(
-            tensordict.get(keys.POSITIONS), tensordict.get(keys.VELOCITIES), tensordict.get(keys.ADJACENCY),
+            tensordict.get(keys.POSITIONS), tensordict.get(keys.VELOCITIES), tensordict.get(self.graph_key),
             self.centres, **self.params,
         )
         ok = allowed.gather(-1, action.unsqueeze(-1)).squeeze(-1)
