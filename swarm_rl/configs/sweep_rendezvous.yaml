@@ -20,6 +20,7 @@ buffer:
 collector:
   steps_per_batch: 48
   beta: 0.0
+  workers: 1  # the shipped members were collected by one process; runs of a sweep share the cores
 train:
   iterations: 250
   lr: 3.0e-3

@@ -196,7 +196,13 @@ def make_actor(
 
 def make_primer(net: DistributedPolicyNet, num_agents: int) -> TensorDictPrimer:
     """Creates the zero message state ``("agents", "message")`` at every reset."""
+    return message_primer(net.inflow_shape, num_agents)
+
+
+def message_primer(inflow_shape: Sequence[int], num_agents: int) -> TensorDictPrimer:
+    """:func:`make_primer` from the per-agent message shape alone (``net.inflow_shape``), for
+    code that builds environments without the network (collection workers)."""
     spec = Composite(
-        {keys.AGENTS: Composite(message=Unbounded(shape=(num_agents, *net.inflow_shape)), shape=(num_agents,))}
+        {keys.AGENTS: Composite(message=Unbounded(shape=(num_agents, *inflow_shape)), shape=(num_agents,))}
     )
     return TensorDictPrimer(spec, reset_key="_reset", expand_specs=True)

@@ -33,7 +33,7 @@ FIELD_TYPES = {  # the type of every field a checkpoint may hold
     "format": (str,), "task": (str,), "net": _dict, "env_params": _dict, "state_dict": _dict,
     "config": _optional_dict, "versions": _dict, "numerics": _dict, "iteration": (int,),
     "metrics": _dict, "optimizer": _dict, "beta": (float, int), "rng": _dict, "buffer": _optional_dict,
-    "critic": _dict,
+    "critic": _dict, "workers": (int,),
 }
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, Optional
 
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
@@ -53,6 +54,19 @@ class CollectorSection:
     steps_per_batch: int = 48  # steps per swarm in one collector batch; each batch starts from resets
     beta: float = 0.0  # probability that the expert's action is executed (per swarm and step)
     beta_decay: float = 1.0  # beta is multiplied by this after every batch
+    # collection processes: "auto" = every available core (at most env.num_envs), 1 = one
+    # process, the collector and the results of swarm-rl before workers existed, bit for
+    # bit. W > 1 splits the env.num_envs swarms over W workers (10 over 2: 5 + 5) with the
+    # same steps_per_batch, so the training budget is unchanged, and reseeds the workers
+    # before every batch from (seed, batch): a W-worker run repeats exactly with the same W
+    # and resumes exactly, but its starts and sampled actions differ from those of another
+    # W (so "auto" trains another policy on a machine with another core count; set W to
+    # repeat a run elsewhere). A resumed run keeps its checkpoint's W. (trainers/collect.py)
+    workers: Any = "auto"
+    backend: str = "local"  # "local" (processes on this machine) or "ray" (torchrl's RayCollector)
+    # backend=ray: the Ray cluster to join (e.g. "127.0.0.1:6379"); null = the one this
+    # process already runs, else a new local one on 127.0.0.1 with collector.workers CPUs
+    ray_address: Optional[str] = None
 
 
 @dataclass
@@ -151,6 +165,12 @@ def _check(cfg: DictConfig) -> None:
          f"must be a multiple of loss.segment_length ({cfg.loss.segment_length})")
     need(0.0 <= cfg.collector.beta <= 1.0, "collector.beta", "must lie in [0, 1]")
     need(0.0 <= cfg.collector.beta_decay <= 1.0, "collector.beta_decay", "must lie in [0, 1]")
+    workers = cfg.collector.workers
+    need(workers == "auto" or (type(workers) is int and 1 <= workers <= cfg.env.num_envs), "collector.workers",
+         f"must be 'auto' or an integer in [1, env.num_envs = {cfg.env.num_envs}]")
+    need(cfg.collector.backend in ("local", "ray"), "collector.backend", "must be 'local' or 'ray'")
+    need(cfg.collector.backend == "local" or cfg.env.num_envs % (1 if workers == "auto" else workers) == 0,
+         "collector.workers", f"must divide env.num_envs ({cfg.env.num_envs}) with collector.backend=ray")
     need(cfg.buffer.capacity >= 0, "buffer.capacity", "must be >= 0")
     need(cfg.buffer.batch_size >= 1, "buffer.batch_size", "must be >= 1")
     need(cfg.ppo.epochs >= 1, "ppo.epochs", "must be >= 1")

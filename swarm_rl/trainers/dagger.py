@@ -21,16 +21,15 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
-from torchrl.collectors import Collector
-from torchrl.envs import Compose, InitTracker, TransformedEnv
 from tqdm.auto import tqdm
 
 from swarm_rl import keys
 from swarm_rl.envs import make_env
 from swarm_rl.modules.mixture import ExpertMixture
-from swarm_rl.modules.policy import DistributedPolicyNet, make_actor, make_primer
+from swarm_rl.modules.policy import DistributedPolicyNet, make_actor
 from swarm_rl.objectives import ImitationLoss
 from swarm_rl.trainers import checkpoint as ckpt
+from swarm_rl.trainers.collect import make_collection, resolve_workers
 from swarm_rl.trainers.config import load_config, training_starts
 from swarm_rl.trainers.replay import PackedReplayBuffer
 from swarm_rl.trainers.loop import (
@@ -66,17 +65,20 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
     state = ckpt.load(checkpoint_path) if resume else None
     torch.manual_seed(cfg.seed)
 
+    workers = resolve_workers(cfg.collector.workers, num_envs=cfg.env.num_envs,
+                              resumed=state.get("workers", 1) if state is not None else None)
+
     # ----- environment, policy, collector, loss ------------------------------------
+    env_kwargs = {"expert_labels": True, **training_starts(cfg), **OmegaConf.to_container(cfg.env.params)}
     base_env = make_env(cfg.task, num_agents=cfg.env.num_agents, batch_size=[cfg.env.num_envs],
-                        seed=cfg.seed, expert_labels=True, **training_starts(cfg), **cfg.env.params)
+                        seed=cfg.seed, **env_kwargs)
     net = DistributedPolicyNet(obs_dim=base_env.observation_dim, num_bins=base_env.num_bins,
                                comm_size=cfg.comm_size, **cfg.model)
-    env = TransformedEnv(base_env, Compose(InitTracker(), make_primer(net, cfg.env.num_agents)))
     mixture = ExpertMixture(cfg.collector.beta)
-    collector = Collector(
-        env, TensorDictSequential(make_actor(net), mixture),
-        frames_per_batch=cfg.env.num_envs * steps, total_frames=-1,
-        reset_at_each_iter=True, auto_register_policy_transforms=False,
+    collection = make_collection(
+        base_env=base_env, env_kwargs=env_kwargs, inflow_shape=net.inflow_shape,
+        policy=TensorDictSequential(make_actor(net), mixture), steps=steps, seed=cfg.seed, workers=workers,
+        backend=cfg.collector.backend, ray_address=cfg.collector.ray_address, threads=cfg.train.threads,
     )
     loss_fn = ImitationLoss(net)
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.train.lr)
@@ -102,7 +104,7 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
         payload = ckpt.policy_payload(task=cfg.task, net=net, env_params=env_params, config=config)
         payload.update(
             iteration=iteration, metrics=metrics, optimizer=optimizer.state_dict(), beta=mixture.beta,
-            rng=ckpt.rng_state(base_env),
+            rng=ckpt.rng_state(base_env), workers=workers,
             buffer=buffer.state_dict() if buffer is not None else None,
         )
         ckpt.save_atomic(payload, checkpoint_path)
@@ -114,12 +116,11 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
     # ----- training loop -----------------------------------------------------------
     metrics: dict = {}
     history: list[dict] = []
-    batches = iter(collector)
     bar = tqdm(range(start, cfg.train.iterations), initial=start, total=cfg.train.iterations,
                desc=f"dagger {cfg.task} n={cfg.comm_size}", disable=not progress)
     for iteration in bar:
         t0 = time.perf_counter()
-        batch = next(batches)
+        batch = collection.batch(iteration)
         t1 = time.perf_counter()
         segments = to_segments(batch, length)  # [E, T / l, l]
         if buffer is not None:
@@ -151,7 +152,7 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
         end_of_batch(cfg, done, metrics, logger=logger, history=history, evaluate_policies=evaluate_policies,
                      save=save)
         bar.set_postfix(loss=f"{metrics['train/loss']:.3f}", agree=f"{metrics['train/agreement']:.2f}", **eval_postfix(metrics))
-    collector.shutdown()
+    collection.shutdown()
 
     # ----- final evaluation ----------------------------------------------------------
     rows = final_evaluation(cfg, evaluate_policies, checkpoint_path, out_dir)

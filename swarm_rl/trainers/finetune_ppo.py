@@ -22,16 +22,15 @@ from pathlib import Path
 
 import torch
 from omegaconf import DictConfig, OmegaConf, open_dict
-from torchrl.collectors import Collector
-from torchrl.envs import Compose, InitTracker, TransformedEnv
 from tqdm.auto import tqdm
 
 from swarm_rl import keys
 from swarm_rl.envs import make_env
 from swarm_rl.modules.critic import CentralizedCritic, make_critic
-from swarm_rl.modules.policy import DistributedPolicyNet, make_actor, make_primer
+from swarm_rl.modules.policy import DistributedPolicyNet, make_actor
 from swarm_rl.objectives.ppo import FinetuneLoss
 from swarm_rl.trainers import checkpoint as ckpt
+from swarm_rl.trainers.collect import make_collection, resolve_workers
 from swarm_rl.trainers.config import training_starts
 from swarm_rl.trainers.dagger import to_segments
 from swarm_rl.trainers.loop import (
@@ -76,16 +75,21 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
     length, steps, ppo = cfg.loss.segment_length, cfg.collector.steps_per_batch, cfg.ppo
     state = ckpt.load(checkpoint_path) if resume else None
     torch.manual_seed(cfg.seed)
+    workers = resolve_workers(cfg.collector.workers, num_envs=cfg.env.num_envs,
+                              resumed=state.get("workers", 1) if state is not None else None)
 
     # ----- environment, policy, critic, collector, loss ------------------------------
+    env_kwargs = {"expert_labels": False, **training_starts(cfg), **OmegaConf.to_container(cfg.env.params)}
     base_env = make_env(cfg.task, num_agents=cfg.env.num_agents, batch_size=[cfg.env.num_envs],
-                        seed=cfg.seed, expert_labels=False, **training_starts(cfg), **cfg.env.params)
+                        seed=cfg.seed, **env_kwargs)
     net, reference = build_networks(cfg, base_env)
     critic = CentralizedCritic(num_agents=cfg.env.num_agents, with_targets=cfg.task == "particle_assignment",
                                hidden=list(ppo.critic_hidden))
-    env = TransformedEnv(base_env, Compose(InitTracker(), make_primer(net, cfg.env.num_agents)))
-    collector = Collector(env, make_actor(net, log_prob=True), frames_per_batch=cfg.env.num_envs * steps,
-                          total_frames=-1, reset_at_each_iter=True, auto_register_policy_transforms=False)
+    collection = make_collection(
+        base_env=base_env, env_kwargs=env_kwargs, inflow_shape=net.inflow_shape,
+        policy=make_actor(net, log_prob=True), steps=steps, seed=cfg.seed, workers=workers,
+        backend=cfg.collector.backend, ray_address=cfg.collector.ray_address, threads=cfg.train.threads,
+    )
     loss_fn = FinetuneLoss(net=net, critic=make_critic(critic), reference=reference,
                            clip_epsilon=ppo.clip_epsilon, entropy_coef=ppo.entropy_coef,
                            critic_coef=ppo.critic_coef, kl_coef=ppo.kl_coef if reference is not None else 0.0,
@@ -108,7 +112,7 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
         payload = ckpt.policy_payload(task=cfg.task, net=net, env_params=env_params, config=config)
         payload.update(iteration=iteration, metrics=metrics, optimizer=optimizer.state_dict(),
                        critic=critic.state_dict(),
-                       rng=ckpt.rng_state(base_env))
+                       rng=ckpt.rng_state(base_env), workers=workers)
         ckpt.save_atomic(payload, checkpoint_path)
 
     evaluate_policies = policy_evaluator(cfg, net)
@@ -117,12 +121,11 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
 
     # ----- training loop -----------------------------------------------------------
     history: list[dict] = []
-    batches = iter(collector)
     bar = tqdm(range(start, cfg.train.iterations), initial=start, total=cfg.train.iterations,
                desc=f"ppo {cfg.task} init={Path(cfg.init).name}", disable=not progress)
     for iteration in bar:
         t0 = time.perf_counter()
-        batch = next(batches)
+        batch = collection.batch(iteration)
         t1 = time.perf_counter()
         loss_fn.advantages(batch)
         segments = to_segments(batch, length, PPO_KEYS).reshape(-1, length)  # [N, l]
@@ -152,7 +155,7 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
         end_of_batch(cfg, done, metrics, logger=logger, history=history, evaluate_policies=evaluate_policies,
                      save=save)
         bar.set_postfix(reward=f"{metrics['collect/reward_per_step']:.2f}", **eval_postfix(metrics))
-    collector.shutdown()
+    collection.shutdown()
 
     # ----- final evaluation ----------------------------------------------------------
     rows = final_evaluation(cfg, evaluate_policies, checkpoint_path, out_dir)

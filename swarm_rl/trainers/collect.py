@@ -1,0 +1,197 @@
+"""The collector both trainers use: one torchrl collector, on one process or on several.
+
+``make_collection`` gives a :class:`Collection` whose ``batch(iteration)`` is the
+``[num_envs, steps]`` batch of that iteration, whatever runs the swarms:
+
+- ``workers = 1`` (local): a torchrl ``Collector`` on the trainer's own env, exactly the
+  collector the trainers always had; its env generator and torch's RNG carry over from
+  batch to batch (the checkpoint saves both).
+- ``workers = W > 1`` (local): a ``MultiSyncCollector``; worker ``w`` simulates its share
+  of the swarms (:func:`split_envs`, 1 torch thread each) and the batch is their
+  concatenation along the swarms. Before every batch the policy's weights (with the
+  mixture's ``beta``) go to the workers and the workers are reseeded from
+  ``batch_seed(seed, iteration)``; torchrl gives each worker its own seed from it, for its
+  env generator and its torch RNG (the sampled actions, the mixture). A batch is then a
+  function of the weights, the seed, the iteration and ``W`` only: a run repeats exactly
+  with the same ``W``, and a resumed run continues exactly. Another ``W`` splits the swarms
+  otherwise and draws other starts: another (equally valid) run.
+- ``backend = "ray"``: torchrl's ``RayCollector`` with one remote collector per worker
+  (:class:`SeededCollector`), reseeded the same way; it collects the same batches as the
+  local ``W``-worker collector (``num_envs`` must split evenly).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.envs import Compose, InitTracker, TransformedEnv
+from torchrl.weight_update import SharedMemWeightSyncScheme
+
+from swarm_rl.envs import make_env
+from swarm_rl.modules.policy import message_primer
+
+BACKENDS = ("local", "ray")
+
+
+def available_cpus() -> int:
+    """The cores this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+def resolve_workers(value, *, num_envs: int, resumed: int | None = None, cpus: int | None = None) -> int:
+    """``collector.workers`` as a count: ``"auto"`` is every available core, at most one
+    worker per swarm; an integer is taken as it is (``1 <= W <= num_envs``). ``resumed``:
+    the count of the checkpoint being resumed, which ``"auto"`` keeps and another integer
+    may not change (the run would not continue exactly)."""
+    if value == "auto":
+        if resumed is not None:
+            return resumed
+        return max(1, min(available_cpus() if cpus is None else cpus, num_envs))
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= num_envs:
+        raise ValueError(f"config field collector.workers must be 'auto' or an integer in [1, env.num_envs = "
+                         f"{num_envs}], got {value!r}")
+    if resumed is not None and value != resumed:
+        raise ValueError(f"config field collector.workers: the checkpoint was collected by {resumed} worker(s); "
+                         f"resume with collector.workers={resumed} (or auto) to continue it exactly, got {value}")
+    return value
+
+
+def split_envs(num_envs: int, workers: int) -> list[int]:
+    """Swarms per worker: as even as possible, the larger shares first (10, 3 -> 4, 3, 3)."""
+    share, extra = divmod(num_envs, workers)
+    return [share + (w < extra) for w in range(workers)]
+
+
+def batch_seed(seed: int, iteration: int) -> int:
+    """The seed of batch ``iteration`` of a run seeded ``seed`` (independent streams per
+    batch, from numpy's ``SeedSequence``)."""
+    return int(np.random.SeedSequence([seed, iteration]).generate_state(1)[0])
+
+
+@dataclass(frozen=True)
+class WorkerEnv:
+    """Builds one worker's env (picklable: workers call it in their own process): the
+    task's env of ``num_envs`` swarms with ``InitTracker`` and the message primer. Its
+    seed is set by the collector before every batch."""
+
+    task: str
+    num_agents: int
+    num_envs: int
+    inflow_shape: tuple[int, ...]
+    env_kwargs: dict = field(default_factory=dict)
+
+    def __call__(self) -> TransformedEnv:
+        base = make_env(self.task, num_agents=self.num_agents, batch_size=[self.num_envs], seed=0,
+                        **self.env_kwargs)
+        return training_env(base, self.inflow_shape)
+
+
+def training_env(base_env, inflow_shape) -> TransformedEnv:
+    """``base_env`` with the transforms the learned policy needs while collecting."""
+    return TransformedEnv(base_env, Compose(InitTracker(), message_primer(inflow_shape, base_env.num_agents)))
+
+
+class SeededCollector(Collector):
+    """A ``Collector`` whose ``set_seed`` also seeds its process's torch RNG (the policy's
+    sampling), as ``MultiSyncCollector``'s workers do: the remote collector of the Ray
+    backend."""
+
+    def set_seed(self, seed: int, static_seed: bool = False) -> int:
+        torch.manual_seed(seed)
+        return super().set_seed(seed, static_seed=static_seed)
+
+
+class Collection:
+    """``batch(iteration)``: the next ``[num_envs, steps]`` batch; ``shutdown()`` at the end.
+
+    With ``reseed`` (several workers) the policy's weights are sent and the workers reseeded
+    from ``batch_seed(seed, iteration)`` before each batch."""
+
+    def __init__(self, collector, *, workers: int, seed: int, threads: int, reseed: bool, stacked: bool = False):
+        self.collector, self.workers, self.seed = collector, workers, seed
+        self.threads, self.reseed, self.stacked = threads, reseed, stacked
+        self._batches = iter(collector)
+
+    def batch(self, iteration: int) -> TensorDictBase:
+        if self.reseed:
+            self.collector.update_policy_weights_()
+            self.collector.set_seed(batch_seed(self.seed, iteration))
+        data = next(self._batches)
+        return data.flatten(0, 1) if self.stacked else data  # Ray: [W, E / W, T] -> [E, T]
+
+    def shutdown(self) -> None:
+        self.collector.shutdown()
+        torch.set_num_threads(self.threads)  # the multi-process collectors change it on shutdown
+
+
+def make_collection(
+    *,
+    base_env,
+    env_kwargs: dict,
+    inflow_shape: tuple[int, ...],
+    policy,
+    steps: int,
+    seed: int,
+    workers: int = 1,
+    backend: str = "local",
+    ray_address: str | None = None,
+    threads: int = 1,
+) -> Collection:
+    """The collection of a run on ``base_env`` (``num_envs`` swarms seeded ``seed``).
+
+    ``env_kwargs``: what ``base_env`` was built with besides task, K, batch and seed (plain
+    containers: the workers rebuild their shares from it). ``workers = 1`` collects on
+    ``base_env`` itself; otherwise ``base_env`` only describes the run."""
+    if backend not in BACKENDS:
+        raise ValueError(f"config field collector.backend must be one of {BACKENDS}, got {backend!r}")
+    num_envs = base_env.batch_size[0]
+    common = dict(total_frames=-1, reset_at_each_iter=True)
+    if backend == "local" and workers == 1:
+        collector = Collector(training_env(base_env, inflow_shape), policy, frames_per_batch=num_envs * steps,
+                              auto_register_policy_transforms=False, **common)
+        return Collection(collector, workers=1, seed=seed, threads=threads, reseed=False)
+    shares = split_envs(num_envs, workers)
+    makers = [WorkerEnv(task=base_env.task, num_agents=base_env.num_agents, num_envs=n,
+                        inflow_shape=tuple(inflow_shape), env_kwargs=env_kwargs) for n in shares]
+    if backend == "ray":
+        collector = _ray_collector(makers, policy, steps=steps, ray_address=ray_address, common=common)
+        return Collection(collector, workers=workers, seed=seed, threads=threads, reseed=True, stacked=True)
+    collector = MultiSyncCollector(
+        makers, policy, frames_per_batch=[n * steps for n in shares], cat_results=0, use_buffers=True,
+        num_threads=threads, num_sub_threads=1, auto_register_policy_transforms=False,
+        weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)}, **common,
+    )
+    return Collection(collector, workers=workers, seed=seed, threads=threads, reseed=True)
+
+
+def _ray_collector(makers: list[WorkerEnv], policy, *, steps: int, ray_address: str | None, common: dict):
+    """``RayCollector``, one remote :class:`SeededCollector` (1 CPU) per worker, joining the
+    Ray cluster at ``ray_address`` (``None``: the running one, else a new local one on
+    127.0.0.1)."""
+    try:
+        from torchrl.collectors.distributed import RayCollector
+        import ray  # noqa: F401
+    except ImportError:
+        raise ValueError("config field collector.backend=ray needs Ray: pip install 'swarm-rl[ray]'") from None
+    if len({m.num_envs for m in makers}) > 1:
+        raise ValueError(f"config field collector.backend=ray needs env.num_envs divisible by collector.workers, "
+                         f"got shares {[m.num_envs for m in makers]}")
+    if ray_address is None:
+        init = {"address": "local", "num_cpus": len(makers), "include_dashboard": False,
+                "_node_ip_address": "127.0.0.1"}
+    else:
+        init = {"address": ray_address}
+    return RayCollector(
+        makers, policy, frames_per_batch=sum(m.num_envs for m in makers) * steps, sync=True,
+        collector_class=SeededCollector, collector_kwargs={"auto_register_policy_transforms": False},
+        ray_init_config={**init, "log_to_driver": False}, remote_configs={"num_cpus": 1},
+        **common,
+    )
