@@ -25,6 +25,24 @@ def _int_list(text: str) -> list[int]:
     return values
 
 
+def _workers(text: str) -> int | str:
+    if text == "auto":
+        return text
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected 'auto' or an integer >= 1, got {text!r}")
+    return value
+
+
+def _worker_count(value: int | str) -> int:
+    from swarm_rl.parallel import available_cpus
+
+    return available_cpus() if value == "auto" else value
+
+
 def env_options(task: str, pairs: list[str]) -> dict:
     """``["eps=0.5", "horizon=300"]`` -> keyword arguments of the task's environment."""
     from swarm_rl.envs import TASKS, SwarmEnv
@@ -76,6 +94,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "the goal held all along with the centroid within 0.5 d_lim (hold %%), "
                          "the goal alone (met %%) and the centroid drift; default 0 (none); "
                          "issue 12's check is 300")
+    ev.add_argument("--workers", type=_workers, default="auto", metavar="N",
+                    help="processes running the (policy, K) cells side by side, with results identical "
+                         "to --workers 1 (default auto: every available core)")
     ev.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
     rd = sub.add_parser("render", help="draw one episode as a GIF and a PNG of chosen frames")
@@ -105,6 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="folder of the communication sweep's policy files (default checkpoints/sweep)")
     rp.add_argument("--seed", type=int, default=1000, help="seed of the evaluation initial states")
     rp.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    rp.add_argument("--workers", type=_workers, default="auto", metavar="N",
+                    help="processes running the evaluation cells side by side, with results identical "
+                         "to --workers 1 (default auto: every available core)")
     rp.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     return parser
 
@@ -128,7 +152,7 @@ def _evaluate(args) -> None:
     rows = evaluate(task=args.task, policies=policies, agents=agents, trials=args.trials,
                     seed=args.seed, env_kwargs=env_options(args.task, args.env),
                     deterministic=not args.stochastic, faults=faults, hold_steps=args.hold_steps,
-                    progress=not args.no_progress)
+                    workers=_worker_count(args.workers), progress=not args.no_progress)
     paths = write_results(rows, args.out)
     print(format_table(rows))
     print("wrote " + ", ".join(str(p) for p in paths.values()))
@@ -165,6 +189,7 @@ def _reproduce(args) -> None:
     from swarm_rl.reproduce import Settings, reproduce
 
     settings = Settings(quick=args.quick, progress=not args.no_progress, seed=args.seed,
+                        workers=_worker_count(args.workers),
                         command="swarm-rl " + " ".join(sys.argv[1:] if args.argv is None else args.argv))
     if args.sweep_dir is not None:
         settings.sweep_dir = args.sweep_dir

@@ -194,3 +194,24 @@ def test_particle_assignment_holds_on_its_own_goal():
                     hold_steps=15, progress=False)
     assert rows[0]["convergence_rate"] == 100.0 and rows[0]["met_rate"] == 100.0  # every target stays covered
     assert rows[0]["hold_rate"] == 100.0 and rows[0]["max_drift"] < 0.5
+
+
+def test_evaluate_on_two_workers_gives_the_serial_rows_bit_for_bit():
+    from swarm_rl.modules.policy import DistributedPolicyNet
+    from swarm_rl.trainers.loop import LearnedOrNamed
+    from swarm_rl.transforms import Faults
+
+    torch.manual_seed(0)
+    net = DistributedPolicyNet(obs_dim=9, num_bins=9, comm_size=3, hidden=[8])  # picklable policy factory
+    common = dict(task="rendezvous", policies=["centralized", "learned", "checkpoints/rendezvous_n25.pt"],
+                  agents=[4, 7], trials=3, seed=5, env_kwargs={"horizon": 40}, make_policy=LearnedOrNamed(net),
+                  deterministic=False,
+                  faults=Faults(message_dropout=0.3), hold_steps=4, progress=False)
+    serial = evaluate(**common)
+    parallel = evaluate(**common, workers=2)
+    assert [(r["num_agents"], r["policy"]) for r in parallel] == [(4, p) for p in common["policies"]] + [
+        (7, p) for p in common["policies"]]
+    for a, b in zip(serial, parallel, strict=True):
+        assert a.keys() == b.keys()
+        assert all(a[c] == b[c] or (a[c] != a[c] and b[c] != b[c]) for c in a)  # NaN == NaN here
+    assert any(r["convergence_rate"] < 100 for r in serial)  # the learned (random) net fails: rows differ

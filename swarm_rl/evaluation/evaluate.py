@@ -6,6 +6,7 @@ import csv
 import json
 import math
 from collections.abc import Iterable, Sequence
+from functools import partial
 from pathlib import Path
 
 import torch
@@ -14,6 +15,7 @@ from tqdm.auto import tqdm
 from swarm_rl.envs import make_env
 from swarm_rl.evaluation.episodes import run_episodes
 from swarm_rl.evaluation.hold import Hold, hold_outcome, summarize_hold
+from swarm_rl.parallel import ordered_map
 
 COLUMNS = (
     "task", "policy", "num_agents", "trials", "successes", "convergence_rate",
@@ -59,6 +61,7 @@ def evaluate(
     faults=None,
     hold_steps: int = 0,
     drift_limit: float | None = None,
+    workers: int = 1,
     progress: bool = True,
 ) -> list[dict]:
     """One row per (policy, K): every policy starts from the same ``trials`` initial
@@ -85,6 +88,11 @@ def evaluate(
             env's horizon (goal times still count up to the horizon only).
         drift_limit: how far the centroid may move in the window of a trial that held
             (default ``0.5 * d_lim``).
+        workers: cells run side by side on this many processes (:mod:`swarm_rl.parallel`,
+            each with this process's torch thread count), the largest ``K`` first; every
+            cell builds its own env and policy from the same seeds, so the rows are those of
+            the serial run (``workers=1``), bit for bit. ``make_policy`` and ``faults`` must
+            then pickle (a module-level function or a picklable object, not a closure).
         progress: show a progress bar.
     """
     if make_policy is None:
@@ -93,27 +101,36 @@ def evaluate(
         raise ValueError(f"trials must be an integer >= 1, got {trials!r}")
     agents = list(agents)
     cells = [(k, name) for k in agents for name in policies]
-    rows = []
-    bar = tqdm(cells, desc="evaluate", disable=not progress, unit="cell")
-    for k, name in bar:
-        bar.set_postfix_str(f"{name} K={k}")
-        env = make_env(task, num_agents=k, batch_size=[trials], seed=seed, expert_labels=False,
-                       **(env_kwargs or {}))
-        limit = 0.5 * env.d_lim if drift_limit is None else drift_limit
-        if faults is not None:
-            env = faults.apply(env, seed=seed)
-            policy = make_policy(name, env, channel=faults.channel(seed=seed))
-        else:
-            policy = make_policy(name, env)
-        if not deterministic:
-            torch.manual_seed(seed)
-        episodes = run_episodes(env, policy, deterministic=deterministic, hold_steps=hold_steps)
-        hold = None
-        if hold_steps:
-            hold = hold_outcome(episodes.goal, episodes.centroids, episodes.times, hold_steps=hold_steps,
-                                drift_limit=limit)
-        rows.append({"task": task, "policy": name, "num_agents": k, **summarize(episodes.times, hold)})
-    return rows
+    run = partial(_cell, task=task, trials=trials, seed=seed, env_kwargs=env_kwargs or {}, make_policy=make_policy,
+                  deterministic=deterministic, faults=faults, hold_steps=hold_steps, drift_limit=drift_limit)
+    with tqdm(total=len(cells), desc="evaluate", disable=not progress, unit="cell") as bar:
+        def done(cell):
+            bar.set_postfix_str(f"{cell[1]} K={cell[0]}")
+            bar.update()
+
+        return ordered_map(run, cells, workers=workers, threads=torch.get_num_threads(), cost=lambda c: c[0],
+                           done=done)
+
+
+def _cell(cell: tuple[int, str], *, task, trials, seed, env_kwargs, make_policy, deterministic, faults, hold_steps,
+          drift_limit) -> dict:
+    """The row of one (K, policy) cell: its own env and policy, from the seeds alone."""
+    k, name = cell
+    env = make_env(task, num_agents=k, batch_size=[trials], seed=seed, expert_labels=False, **env_kwargs)
+    limit = 0.5 * env.d_lim if drift_limit is None else drift_limit
+    if faults is not None:
+        env = faults.apply(env, seed=seed)
+        policy = make_policy(name, env, channel=faults.channel(seed=seed))
+    else:
+        policy = make_policy(name, env)
+    if not deterministic:
+        torch.manual_seed(seed)
+    episodes = run_episodes(env, policy, deterministic=deterministic, hold_steps=hold_steps)
+    hold = None
+    if hold_steps:
+        hold = hold_outcome(episodes.goal, episodes.centroids, episodes.times, hold_steps=hold_steps,
+                            drift_limit=limit)
+    return {"task": task, "policy": name, "num_agents": k, **summarize(episodes.times, hold)}
 
 
 def write_results(rows: list[dict], out_dir: str | Path, *, plot: bool = True) -> dict[str, Path]:

@@ -10,7 +10,7 @@ import torch
 from swarm_rl.envs import make_env
 from swarm_rl.evaluation import run_episodes
 from swarm_rl.evaluation.render import save_animation
-from swarm_rl.reproduce.common import Settings, labelled_factory
+from swarm_rl.reproduce.common import Settings, LabelledPolicies
 
 NAME = "animations"
 TITLE = "Animations"
@@ -22,7 +22,7 @@ def run(out_dir: Path, settings: Settings) -> dict:
     t0 = time.perf_counter()
     size = QUICK if settings.quick else FULL
     episodes = [("rendezvous", "learned_n25", True), ("particle_assignment", "learned_pa_n25", False)]
-    factory = labelled_factory(settings.checkpoints)
+    factory = LabelledPolicies(settings.checkpoints)
     figures, outcomes = [], {}
     for task, name, deterministic in episodes:
         env = make_env(task, num_agents=size[task], batch_size=[1], seed=settings.seed, expert_labels=False)

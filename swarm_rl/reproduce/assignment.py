@@ -15,7 +15,7 @@ from swarm_rl import keys
 from swarm_rl.envs import make_env
 from swarm_rl.evaluation import run_episodes
 from swarm_rl.evaluation.render import draw_frame
-from swarm_rl.reproduce.common import Settings, cell, checkpoint_info, evaluate_labelled, labelled_factory, markdown_table
+from swarm_rl.reproduce.common import LabelledPolicies, Settings, cell, checkpoint_info, evaluate_labelled, markdown_table
 from swarm_rl.reproduce.figures import plot_with_intervals, save
 
 NAME = "assignment"
@@ -29,7 +29,7 @@ EXAMPLES = (2, 15)
 def trajectories(settings: Settings, policies: dict) -> tuple[dict, dict]:
     """(K, policy) -> recorded frames of trial 0, and -> its t_PA (NaN: not reached)."""
     frames, times = {}, {}
-    factory = labelled_factory(policies)
+    factory = LabelledPolicies(policies)
     for k in EXAMPLES:
         for name, sampled in (("centralized", False), ("learned_pa_n25", True)):
             env = make_env("particle_assignment", num_agents=k, batch_size=[1], seed=settings.seed, expert_labels=False)
@@ -69,9 +69,11 @@ def run(out_dir: Path, settings: Settings) -> dict:
     trials = QUICK_TRIALS if settings.quick else FULL_TRIALS
     path = settings.checkpoints["learned_pa_n25"]
     rows = evaluate_labelled(task="particle_assignment", policies={"centralized": "centralized", "learned_pa_n25": path},
-                             trials_per_k=trials, seed=settings.seed, progress=settings.progress)
+                             trials_per_k=trials, seed=settings.seed, progress=settings.progress,
+                             workers=settings.workers)
     sampled = evaluate_labelled(task="particle_assignment", policies={"learned_pa_n25_sampled": path},
-                                trials_per_k=trials, seed=settings.seed, progress=settings.progress, deterministic=False)
+                                trials_per_k=trials, seed=settings.seed, progress=settings.progress, deterministic=False,
+                                workers=settings.workers)
     rows += sampled
     folder = Path(out_dir) / NAME
     perf = plot_with_intervals(rows, folder / "performance.png", policies=POLICIES, time_name="t_PA",

@@ -71,7 +71,7 @@ def run(out_dir: Path, settings: Settings) -> dict:
     paths = members(out_dir, settings, size)
     t1 = time.perf_counter()
     rows = evaluate_labelled(task="rendezvous", policies=paths, trials_per_k=size["trials"],
-                             seed=settings.seed, progress=settings.progress)
+                             seed=settings.seed, progress=settings.progress, workers=settings.workers)
     ks = list(size["trials"])
     table = summary(rows, size["seeds"], ks)
     figure = _plot(table, scores(table, size["seeds"]), Path(out_dir) / NAME / "comm_sweep.png", ks)

@@ -27,6 +27,7 @@ class Settings:
             missing ones written; in quick mode they go under the section's folder).
         checkpoints: label -> shipped policy file.
         command: the command line that produced the run (recorded in the section files).
+        workers: processes each evaluation runs its cells on (results identical to 1).
     """
 
     quick: bool = False
@@ -39,27 +40,31 @@ class Settings:
         "learned_pa_n25": CHECKPOINTS / "particle_assignment_n25.pt",
     })
     command: str = ""
+    workers: int = 1
 
 
-def labelled_factory(policies: dict[str, str | Path]):
+@dataclass(frozen=True)
+class LabelledPolicies:
     """``evaluate``'s ``make_policy`` for rows named by label (``learned_n25``) rather
-    than by a checkpoint's path."""
-    def factory(label, env):
-        return resolve_policy(str(policies[label]), env)
+    than by a checkpoint's path (an object, so that it pickles for ``evaluate``'s workers)."""
 
-    return factory
+    policies: dict
+
+    def __call__(self, label, env):
+        return resolve_policy(str(self.policies[label]), env)
 
 
 def evaluate_labelled(*, task: str, policies: dict[str, str | Path], trials_per_k: dict[int, int],
-                      seed: int, progress: bool, deterministic: bool = True, hold_steps: int = 0) -> list[dict]:
+                      seed: int, progress: bool, deterministic: bool = True, hold_steps: int = 0,
+                      workers: int = 1) -> list[dict]:
     """``evaluate`` at each K with its own trial count (every policy on the same initial
     states of that K), each row with its 95% intervals (:func:`with_intervals`);
-    ``hold_steps``: the hold window after the goal (``evaluate``'s)."""
+    ``hold_steps``: the hold window after the goal (``evaluate``'s); ``workers``: its processes."""
     rows = []
     for k, trials in trials_per_k.items():
         rows += evaluate(task=task, policies=list(policies), agents=[k], trials=trials, seed=seed,
-                         make_policy=labelled_factory(policies), deterministic=deterministic,
-                         hold_steps=hold_steps, progress=progress)
+                         make_policy=LabelledPolicies(policies), deterministic=deterministic,
+                         hold_steps=hold_steps, workers=workers, progress=progress)
     return [with_intervals(r) for r in rows]
 
 

@@ -31,7 +31,8 @@ def run(out_dir: Path, settings: Settings) -> dict:
                 "learned_n0": settings.checkpoints["learned_n0"]}
     hold_steps = QUICK_HOLD_STEPS if settings.quick else HOLD_STEPS
     rows = evaluate_labelled(task="rendezvous", policies=policies, trials_per_k=trials,
-                             seed=settings.seed, progress=settings.progress, hold_steps=hold_steps)
+                             seed=settings.seed, progress=settings.progress, hold_steps=hold_steps,
+                             workers=settings.workers)
     figure = plot_with_intervals(rows, Path(out_dir) / NAME / "performance.png", policies=POLICIES,
                                  time_name="t_RV", title=f"rendezvous, seed {settings.seed}")
     return {

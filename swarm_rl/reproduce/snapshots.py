@@ -13,7 +13,7 @@ import torch
 from swarm_rl import keys
 from swarm_rl.envs import make_env
 from swarm_rl.evaluation import run_episodes
-from swarm_rl.reproduce.common import Settings, labelled_factory
+from swarm_rl.reproduce.common import Settings, LabelledPolicies
 from swarm_rl.reproduce.figures import frame_grid, save
 
 NAME = "snapshots"
@@ -41,7 +41,7 @@ def run(out_dir: Path, settings: Settings) -> dict:
     size = QUICK if settings.quick else FULL
     policies = {"centralized": "centralized", "circumcenter": "circumcenter",
                 "learned_n25": settings.checkpoints["learned_n25"], "learned_n0": settings.checkpoints["learned_n0"]}
-    factory = labelled_factory(policies)
+    factory = LabelledPolicies(policies)
     frames, diameters, times = {}, {}, {}
     for name in POLICIES:
         env = make_env("rendezvous", num_agents=size["agents"], batch_size=[size["trials"]],

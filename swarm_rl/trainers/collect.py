@@ -22,7 +22,6 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -34,16 +33,9 @@ from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from swarm_rl.envs import make_env
 from swarm_rl.modules.policy import message_primer
+from swarm_rl.parallel import available_cpus
 
 BACKENDS = ("local", "ray")
-
-
-def available_cpus() -> int:
-    """The cores this process may run on (its affinity mask where the OS has one)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:
-        return os.cpu_count() or 1
 
 
 def resolve_workers(value, *, num_envs: int, resumed: int | None = None, cpus: int | None = None) -> int:

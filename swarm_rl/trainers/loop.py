@@ -1,7 +1,7 @@
 """What every trainer's loop shares: the logger, the end of a batch, the final evaluation.
 
-A trainer passes two closures: ``evaluate_policies(agents, trials, policies) -> rows`` (the
-learned policy is named ``"learned"``) and ``save(iteration, metrics)`` (its atomic
+A trainer passes two closures: ``evaluate_policies(agents, trials, policies, workers=1) -> rows``
+(the learned policy is named ``"learned"``) and ``save(iteration, metrics)`` (its atomic
 checkpoint).
 """
 
@@ -10,27 +10,40 @@ from __future__ import annotations
 import os
 import sys
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
-from omegaconf import DictConfig
+import torch
+from omegaconf import DictConfig, OmegaConf
 
 from swarm_rl.evaluation import evaluate, format_table, write_results
 from swarm_rl.evaluation.policies import resolve_policy
 from swarm_rl.trainers import checkpoint as ckpt
 
 
+@dataclass(frozen=True)
+class LearnedOrNamed:
+    """``make_policy`` of a run's evaluations: ``"learned"`` is ``net`` (most likely action),
+    any other name a law or a checkpoint (an object, so that it pickles for ``evaluate``'s
+    workers)."""
+
+    net: torch.nn.Module
+
+    def __call__(self, name, env, *, channel=None):
+        from swarm_rl.modules.policy import make_actor
+
+        return make_actor(self.net, channel=channel) if name == "learned" else resolve_policy(name, env, channel=channel)
+
+
 def policy_evaluator(cfg: DictConfig, net) -> Callable:
-    """``evaluate_policies(agents, trials, policies) -> rows`` on the run's evaluation states:
-    ``"learned"`` is ``net`` (most likely action), any other name a law or a checkpoint."""
-    from swarm_rl.modules.policy import make_actor
+    """``evaluate_policies(agents, trials, policies, workers=1) -> rows`` on the run's
+    evaluation states, ``workers`` processes side by side (the rows do not depend on it)."""
 
-    def evaluate_policies(agents, trials, policies):
-        def factory(name, env):
-            return make_actor(net) if name == "learned" else resolve_policy(name, env)
-
+    def evaluate_policies(agents, trials, policies, workers=1):
         net.eval()
         rows = evaluate(task=cfg.task, policies=policies, agents=agents, trials=trials, seed=cfg.eval.seed,
-                        env_kwargs=dict(cfg.env.params), make_policy=factory, progress=False)
+                        env_kwargs=OmegaConf.to_container(cfg.env.params), make_policy=LearnedOrNamed(net),
+                        workers=workers, progress=False)
         net.train()
         return rows
 
@@ -110,9 +123,13 @@ def eval_postfix(metrics: dict) -> dict:
     return {f"t_{k.rsplit('_', 1)[-1]}": f"{v:.1f}" for k, v in metrics.items() if k.startswith("eval/mean_time")}
 
 
-def final_evaluation(cfg: DictConfig, evaluate_policies: Callable, checkpoint_path: Path, out_dir: Path) -> list[dict]:
-    """The final table (baselines and the learned policy), its files, and ``policy.pt``."""
-    rows = evaluate_policies(list(cfg.eval.final_agents), cfg.eval.final_trials, [*cfg.eval.baselines, "learned"])
+def final_evaluation(cfg: DictConfig, evaluate_policies: Callable, checkpoint_path: Path, out_dir: Path, *,
+                     workers: int = 1) -> list[dict]:
+    """The final table (baselines and the learned policy) on ``workers`` processes, its
+    files, and ``policy.pt``. (The periodic evaluations stay in this process: too small to
+    pay for starting workers.)"""
+    rows = evaluate_policies(list(cfg.eval.final_agents), cfg.eval.final_trials, [*cfg.eval.baselines, "learned"],
+                             workers=workers)
     write_results(rows, out_dir / "eval")
     ckpt.export_policy(ckpt.load(checkpoint_path), out_dir / "policy.pt")
     print(format_table(rows))

@@ -1,0 +1,56 @@
+"""Independent jobs on every core: a process pool whose results come back in input order.
+
+The pool starts its processes with ``spawn`` (a fresh interpreter each: no torch state,
+threads or open files inherited by ``fork``); each process inherits the environment (so
+the kernel choices of :mod:`swarm_rl.numerics`) and runs torch with ``threads`` threads,
+as the caller does, so a job computes there exactly what it computes here.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+
+
+def available_cpus() -> int:
+    """The cores this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+def _init_worker(threads: int) -> None:
+    import torch
+
+    torch.set_num_threads(threads)
+
+
+def ordered_map(fn: Callable, items: Sequence, *, workers: int, threads: int = 1,
+                cost: Callable | None = None, done: Callable | None = None) -> list:
+    """``[fn(item) for item in items]`` on ``min(workers, len(items))`` processes (in this
+    process with one). ``fn`` and the items must pickle (module-level functions,
+    ``functools.partial`` of them, plain data). ``cost(item)``: larger first, so the
+    long jobs do not start last; ``done(item)`` is called here as each job finishes."""
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers!r}")
+    if workers == 1 or len(items) <= 1:
+        results = []
+        for item in items:
+            results.append(fn(item))
+            if done is not None:
+                done(item)
+        return results
+    order = sorted(range(len(items)), key=lambda i: -cost(items[i])) if cost else range(len(items))
+    results: list = [None] * len(items)
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=min(workers, len(items)), mp_context=context,
+                             initializer=_init_worker, initargs=(threads,)) as pool:
+        futures = {pool.submit(fn, items[i]): i for i in order}
+        for future in as_completed(futures):
+            results[futures[future]] = future.result()
+            if done is not None:
+                done(items[futures[future]])
+    return results
