@@ -22,6 +22,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -92,13 +93,16 @@ def training_env(base_env, inflow_shape) -> TransformedEnv:
 
 
 class SeededCollector(Collector):
-    """A ``Collector`` whose ``set_seed`` also seeds its process's torch RNG (the policy's
-    sampling), as ``MultiSyncCollector``'s workers do: the remote collector of the Ray
-    backend."""
+    """The remote collector of the Ray backend: its ``set_seed`` does what
+    ``MultiSyncCollector.set_seed`` does in each local worker (seed the env and the
+    process's torch RNG, the policy's sampling, then reset), so both backends collect the
+    same batches."""
 
     def set_seed(self, seed: int, static_seed: bool = False) -> int:
         torch.manual_seed(seed)
-        return super().set_seed(seed, static_seed=static_seed)
+        next_seed = super().set_seed(seed, static_seed=static_seed)
+        self.reset()
+        return next_seed
 
 
 class Collection:
@@ -168,11 +172,9 @@ def _ray_collector(makers: list[WorkerEnv], policy, *, steps: int, ray_address: 
     """``RayCollector``, one remote :class:`SeededCollector` (1 CPU) per worker, joining the
     Ray cluster at ``ray_address`` (``None``: the running one, else a new local one on
     127.0.0.1)."""
-    try:
-        from torchrl.collectors.distributed import RayCollector
-        import ray  # noqa: F401
-    except ImportError:
-        raise ValueError("config field collector.backend=ray needs Ray: pip install 'swarm-rl[ray]'") from None
+    if importlib.util.find_spec("ray") is None:
+        raise ValueError("config field collector.backend=ray needs Ray: pip install 'swarm-rl[ray]'")
+    from torchrl.collectors.distributed import RayCollector
     if len({m.num_envs for m in makers}) > 1:
         raise ValueError(f"config field collector.backend=ray needs env.num_envs divisible by collector.workers, "
                          f"got shares {[m.num_envs for m in makers]}")
@@ -181,6 +183,7 @@ def _ray_collector(makers: list[WorkerEnv], policy, *, steps: int, ray_address: 
                 "_node_ip_address": "127.0.0.1"}
     else:
         init = {"address": ray_address}
+    common = {**common, "total_frames": 2**62}  # RayCollector reads -1 as "no frames", not as "endless"
     return RayCollector(
         makers, policy, frames_per_batch=sum(m.num_envs for m in makers) * steps, sync=True,
         collector_class=SeededCollector, collector_kwargs={"auto_register_policy_transforms": False},
