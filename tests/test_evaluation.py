@@ -215,3 +215,10 @@ def test_evaluate_on_two_workers_gives_the_serial_rows_bit_for_bit():
         assert a.keys() == b.keys()
         assert all(a[c] == b[c] or (a[c] != a[c] and b[c] != b[c]) for c in a)  # NaN == NaN here
     assert any(r["convergence_rate"] < 100 for r in serial)  # the learned (random) net fails: rows differ
+
+
+@pytest.mark.parametrize("value", ["0", "-2", "two"])
+def test_cli_workers_must_be_auto_or_a_positive_integer(value, capsys):
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--workers", value])
+    assert "--workers" in capsys.readouterr().err

@@ -1,7 +1,8 @@
 """Checkpoints: written atomically, read without running anything, bounded in size.
 
 A training checkpoint holds everything needed to resume exactly (network, optimizer, RNG
-states, the packed replay buffer of :mod:`swarm_rl.trainers.replay`, iteration); a policy
+states, the packed replay buffer of :mod:`swarm_rl.trainers.replay`, iteration, the number
+of collection workers); a policy
 file (``export_policy``) only what acting needs. Both are ``torch.save`` files of plain
 containers (dict, list, str, int, float, bool, None) and tensors, so :func:`load` reads
 them with ``torch.load(weights_only=True)``: a file whose pickle asks for anything else (a

@@ -11,7 +11,7 @@
   concatenation along the swarms. Before every batch the policy's weights (with the
   mixture's ``beta``) go to the workers and the workers are reseeded from
   ``batch_seed(seed, iteration)``; torchrl gives each worker its own seed from it, for its
-  env generator and its torch RNG (the sampled actions, the mixture). A batch is then a
+  env generator and its torch RNG (the sampled actions, the mixture), and resets the envs. A batch is then a
   function of the weights, the seed, the iteration and ``W`` only: a run repeats exactly
   with the same ``W``, and a resumed run continues exactly. Another ``W`` splits the swarms
   otherwise and draws other starts: another (equally valid) run.
@@ -154,6 +154,7 @@ def make_collection(
         collector = Collector(training_env(base_env, inflow_shape), policy, frames_per_batch=num_envs * steps,
                               auto_register_policy_transforms=False, **common)
         return Collection(collector, workers=1, seed=seed, threads=threads, reseed=False)
+    common["reset_at_each_iter"] = False  # the reset of set_seed, before every batch, starts it
     shares = split_envs(num_envs, workers)
     makers = [WorkerEnv(task=base_env.task, num_agents=base_env.num_agents, num_envs=n,
                         inflow_shape=tuple(inflow_shape), env_kwargs=env_kwargs) for n in shares]
