@@ -11,9 +11,9 @@
   concatenation along the swarms. Before every batch the policy's weights (with the
   mixture's ``beta``) go to the workers and the workers are reseeded from
   ``batch_seed(seed, iteration)``; torchrl gives each worker its own seed from it, for its
-  env generator and its torch RNG (the sampled actions, the mixture), and resets the envs. A batch is then a
-  function of the weights, the seed, the iteration and ``W`` only: a run repeats exactly
-  with the same ``W``, and a resumed run continues exactly. Another ``W`` splits the swarms
+  env generator and its torch RNG (the sampled actions, the mixture), and resets the envs.
+  A batch is then a function of the weights, the seed, the iteration and ``W`` only: a run
+  repeats exactly with the same ``W``, and a resumed run continues exactly. Another ``W`` splits the swarms
   otherwise and draws other starts: another (equally valid) run.
 - ``backend = "ray"``: torchrl's ``RayCollector`` with one remote collector per worker
   (:class:`SeededCollector`), reseeded the same way; it collects the same batches as the
@@ -111,9 +111,9 @@ class Collection:
     With ``reseed`` (several workers) the policy's weights are sent and the workers reseeded
     from ``batch_seed(seed, iteration)`` before each batch."""
 
-    def __init__(self, collector, *, workers: int, seed: int, threads: int, reseed: bool, stacked: bool = False):
-        self.collector, self.workers, self.seed = collector, workers, seed
-        self.threads, self.reseed, self.stacked = threads, reseed, stacked
+    def __init__(self, collector, *, seed: int, threads: int, reseed: bool, stacked: bool = False):
+        self.collector, self.seed, self.threads = collector, seed, threads
+        self.reseed, self.stacked = reseed, stacked
         self._batches = iter(collector)
 
     def batch(self, iteration: int) -> TensorDictBase:
@@ -153,20 +153,20 @@ def make_collection(
     if backend == "local" and workers == 1:
         collector = Collector(training_env(base_env, inflow_shape), policy, frames_per_batch=num_envs * steps,
                               auto_register_policy_transforms=False, **common)
-        return Collection(collector, workers=1, seed=seed, threads=threads, reseed=False)
+        return Collection(collector, seed=seed, threads=threads, reseed=False)
     common["reset_at_each_iter"] = False  # the reset of set_seed, before every batch, starts it
     shares = split_envs(num_envs, workers)
     makers = [WorkerEnv(task=base_env.task, num_agents=base_env.num_agents, num_envs=n,
                         inflow_shape=tuple(inflow_shape), env_kwargs=env_kwargs) for n in shares]
     if backend == "ray":
         collector = _ray_collector(makers, policy, steps=steps, ray_address=ray_address, common=common)
-        return Collection(collector, workers=workers, seed=seed, threads=threads, reseed=True, stacked=True)
+        return Collection(collector, seed=seed, threads=threads, reseed=True, stacked=True)
     collector = MultiSyncCollector(
         makers, policy, frames_per_batch=[n * steps for n in shares], cat_results=0, use_buffers=True,
         num_threads=threads, num_sub_threads=1, auto_register_policy_transforms=False,
         weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)}, **common,
     )
-    return Collection(collector, workers=workers, seed=seed, threads=threads, reseed=True)
+    return Collection(collector, seed=seed, threads=threads, reseed=True)
 
 
 def _ray_collector(makers: list[WorkerEnv], policy, *, steps: int, ray_address: str | None, common: dict):

@@ -32,7 +32,9 @@ class LearnedOrNamed:
     def __call__(self, name, env, *, channel=None):
         from swarm_rl.modules.policy import make_actor
 
-        return make_actor(self.net, channel=channel) if name == "learned" else resolve_policy(name, env, channel=channel)
+        if name == "learned":
+            return make_actor(self.net, channel=channel)
+        return resolve_policy(name, env, channel=channel)
 
 
 def policy_evaluator(cfg: DictConfig, net) -> Callable:
