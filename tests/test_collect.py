@@ -134,7 +134,7 @@ def test_a_killed_two_worker_run_resumes_exactly(tmp_path, train_until_killed):
 @pytest.mark.parametrize(("override", "rule"), [
     ("collector.workers=0", "collector.workers"), ("collector.workers=many", "collector.workers"),
     ("collector.workers=6", "env.num_envs = 5"), ("collector.backend=mpi", "collector.backend"),
-    ("collector.workers=2 collector.backend=ray", "divide env.num_envs"),
+    ("collector.workers=2 collector.backend=ray", "divide env.num_envs"), ("eval.workers=0", "eval.workers"),
 ])
 def test_bad_collector_config_is_a_one_line_error_naming_the_field(override, rule, capsys):
     assert cli(["train", *TINY, *override.split()]) == 2

@@ -54,15 +54,17 @@ class CollectorSection:
     steps_per_batch: int = 48  # steps per swarm in one collector batch; each batch starts from resets
     beta: float = 0.0  # probability that the expert's action is executed (per swarm and step)
     beta_decay: float = 1.0  # beta is multiplied by this after every batch
-    # collection processes: "auto" = every available core (at most env.num_envs), 1 = one
-    # process, the collector and the results of swarm-rl before workers existed, bit for
-    # bit. W > 1 splits the env.num_envs swarms over W workers (10 over 2: 5 + 5) with the
-    # same steps_per_batch, so the training budget is unchanged, and reseeds the workers
-    # before every batch from (seed, batch): a W-worker run repeats exactly with the same W
-    # and resumes exactly, but its starts and sampled actions differ from those of another
-    # W (so "auto" trains another policy on a machine with another core count; set W to
-    # repeat a run elsewhere). A resumed run keeps its checkpoint's W. (trainers/collect.py)
-    workers: Any = "auto"
+    # collection processes: 1 (default) = one process, the collector and the results of
+    # swarm-rl before workers existed, bit for bit; "auto" = every available core (at most
+    # env.num_envs). W > 1 splits the env.num_envs swarms over W workers (10 over 2: 5 + 5)
+    # with the same steps_per_batch, so the training budget is unchanged, and reseeds the
+    # workers before every batch from (seed, batch): a W-worker run repeats exactly with the
+    # same W and resumes exactly, but its starts and sampled actions differ from those of
+    # another W (so "auto" trains another policy on a machine with another core count). The
+    # default stays 1: at the default 10 swarms a worker's 5 cost what 10 do (per-step
+    # overhead), and 2 workers measured 1.5x the wall time of 1 (docs/benchmarks.md, Cores).
+    # A resumed run keeps its checkpoint's W. (trainers/collect.py)
+    workers: Any = 1
     backend: str = "local"  # "local" (processes on this machine) or "ray" (torchrl's RayCollector)
     # backend=ray: the Ray cluster to join (e.g. "127.0.0.1:6379"); null = the one this
     # process already runs, else a new local one on 127.0.0.1 with collector.workers CPUs
@@ -112,6 +114,9 @@ class EvalSection:
     final_trials: int = 25  # episodes per K of the final table
     baselines: list = field(default_factory=lambda: ["centralized", "circumcenter"])
     seed: int = 1000  # seed of evaluation initial states (distinct from training seeds)
+    # processes of the final table's (policy, K) cells: "auto" = every available core; its
+    # rows are those of 1, bit for bit (the periodic evaluations always run in-process)
+    workers: Any = "auto"
 
 
 @dataclass
@@ -190,6 +195,8 @@ def _check(cfg: DictConfig) -> None:
     need(cfg.train.threads >= 1, "train.threads", "must be >= 1")
     need(cfg.eval.interval >= 0, "eval.interval", "must be >= 0")
     need(cfg.eval.trials >= 1 and cfg.eval.final_trials >= 1, "eval.trials", "must be >= 1")
+    need(cfg.eval.workers == "auto" or (type(cfg.eval.workers) is int and cfg.eval.workers >= 1), "eval.workers",
+         "must be 'auto' or an integer >= 1")
     need(cfg.logger.backend in ("csv", "tensorboard", "none"), "logger.backend",
          "must be 'csv', 'tensorboard' or 'none'")
     need(cfg.logger.checkpoint_interval >= 1, "logger.checkpoint_interval", "must be >= 1")

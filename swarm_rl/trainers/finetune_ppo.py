@@ -158,5 +158,5 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
     collection.shutdown()
 
     # ----- final evaluation ----------------------------------------------------------
-    rows = final_evaluation(cfg, evaluate_policies, checkpoint_path, out_dir, workers=workers)
+    rows = final_evaluation(cfg, evaluate_policies, checkpoint_path, out_dir)
     return {"history": history, "rows": rows, "net": net}

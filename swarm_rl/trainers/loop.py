@@ -18,6 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from swarm_rl.evaluation import evaluate, format_table, write_results
 from swarm_rl.evaluation.policies import resolve_policy
+from swarm_rl.parallel import available_cpus
 from swarm_rl.trainers import checkpoint as ckpt
 
 
@@ -125,11 +126,11 @@ def eval_postfix(metrics: dict) -> dict:
     return {f"t_{k.rsplit('_', 1)[-1]}": f"{v:.1f}" for k, v in metrics.items() if k.startswith("eval/mean_time")}
 
 
-def final_evaluation(cfg: DictConfig, evaluate_policies: Callable, checkpoint_path: Path, out_dir: Path, *,
-                     workers: int = 1) -> list[dict]:
-    """The final table (baselines and the learned policy) on ``workers`` processes, its
+def final_evaluation(cfg: DictConfig, evaluate_policies: Callable, checkpoint_path: Path, out_dir: Path) -> list[dict]:
+    """The final table (baselines and the learned policy) on ``eval.workers`` processes, its
     files, and ``policy.pt``. (The periodic evaluations stay in this process: too small to
     pay for starting workers.)"""
+    workers = available_cpus() if cfg.eval.workers == "auto" else cfg.eval.workers
     rows = evaluate_policies(list(cfg.eval.final_agents), cfg.eval.final_trials, [*cfg.eval.baselines, "learned"],
                              workers=workers)
     write_results(rows, out_dir / "eval")
