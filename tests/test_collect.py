@@ -140,3 +140,16 @@ def test_bad_collector_config_is_a_one_line_error_naming_the_field(override, rul
     assert cli(["train", *TINY, *override.split()]) == 2
     err = capsys.readouterr().err
     assert rule in err and err.count("\n") == 1
+
+
+def test_a_two_worker_ppo_run_repeats_exactly(tmp_path):
+    from swarm_rl.trainers import finetune_ppo
+
+    args = [*TINY, "stage=finetune", "init=none", "ppo.critic_hidden=[8]", "ppo.minibatch_size=4", "ppo.epochs=1",
+            "ppo.critic_warmup=0", "collector.workers=2", "train.iterations=2"]
+    runs = [finetune_ppo.train(load_config([*args, f"logger.out_dir={tmp_path / str(i)}"]), progress=False)
+            for i in range(2)]
+    assert runs[0]["history"][0]["collect/reward_per_step"] == runs[1]["history"][0]["collect/reward_per_step"]
+    for x, y in zip(runs[0]["net"].state_dict().values(), runs[1]["net"].state_dict().values(), strict=True):
+        assert torch.equal(x, y)
+    assert ckpt.load(tmp_path / "0" / "checkpoint.pt")["workers"] == 2
