@@ -103,6 +103,9 @@ def evaluate(
     cells = [(k, name) for k in agents for name in policies]
     run = partial(_cell, task=task, trials=trials, seed=seed, env_kwargs=env_kwargs or {}, make_policy=make_policy,
                   deterministic=deterministic, faults=faults, hold_steps=hold_steps, drift_limit=drift_limit)
+    if workers > 1 and len(cells) > 1:
+        _check_cells(cells, task=task, seed=seed, env_kwargs=env_kwargs or {}, make_policy=make_policy,
+                     faults=faults, hold_steps=hold_steps)
     with tqdm(total=len(cells), desc="evaluate", disable=not progress, unit="cell") as bar:
         def done(cell):
             bar.set_postfix_str(f"{cell[1]} K={cell[0]}")
@@ -110,6 +113,21 @@ def evaluate(
 
         return ordered_map(run, cells, workers=workers, threads=torch.get_num_threads(), cost=lambda c: c[0],
                            done=done)
+
+
+def _check_cells(cells, *, task, seed, env_kwargs, make_policy, faults, hold_steps) -> None:
+    """Raise here, before any worker starts, what every cell would raise there: a bad
+    option, env parameter or policy name (the torch RNG is left as it was)."""
+    if not isinstance(hold_steps, int) or hold_steps < 0:
+        raise ValueError(f"hold_steps must be an integer >= 0, got {hold_steps!r}")
+    with torch.random.fork_rng(devices=[]):
+        env = make_env(task, num_agents=min(k for k, _ in cells), batch_size=[1], seed=seed, expert_labels=False,
+                       **env_kwargs)
+        for name in dict.fromkeys(name for _, name in cells):
+            if faults is not None:
+                make_policy(name, env, channel=faults.channel(seed=seed))
+            else:
+                make_policy(name, env)
 
 
 def _cell(cell: tuple[int, str], *, task, trials, seed, env_kwargs, make_policy, deterministic, faults, hold_steps,
