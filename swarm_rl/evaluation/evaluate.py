@@ -6,6 +6,7 @@ import csv
 import json
 import math
 from collections.abc import Iterable, Sequence
+from functools import partial
 from pathlib import Path
 
 import torch
@@ -14,6 +15,7 @@ from tqdm.auto import tqdm
 from swarm_rl.envs import make_env
 from swarm_rl.evaluation.episodes import run_episodes
 from swarm_rl.evaluation.hold import Hold, hold_outcome, summarize_hold
+from swarm_rl.parallel import ordered_map
 
 COLUMNS = (
     "task", "policy", "num_agents", "trials", "successes", "convergence_rate",
@@ -60,6 +62,7 @@ def evaluate(
     hold_steps: int = 0,
     drift_limit: float | None = None,
     device: torch.device | str = "cpu",
+    workers: int = 1,
     progress: bool = True,
 ) -> list[dict]:
     """One row per (policy, K): every policy starts from the same ``trials`` initial
@@ -88,6 +91,11 @@ def evaluate(
             (default ``0.5 * d_lim``).
         device: torch device of the environments and of the policies built for them (a
             checkpoint's network is moved to it); the results come back on the CPU.
+        workers: cells run side by side on this many processes (:mod:`swarm_rl.parallel`,
+            each with this process's torch thread count), the largest ``K`` first; every
+            cell builds its own env and policy from the same seeds, so the rows are those of
+            the serial run (``workers=1``), bit for bit. ``make_policy`` and ``faults`` must
+            then pickle (a module-level function or a picklable object, not a closure).
         progress: show a progress bar.
     """
     if make_policy is None:
@@ -96,27 +104,56 @@ def evaluate(
         raise ValueError(f"trials must be an integer >= 1, got {trials!r}")
     agents = list(agents)
     cells = [(k, name) for k in agents for name in policies]
-    rows = []
-    bar = tqdm(cells, desc="evaluate", disable=not progress, unit="cell")
-    for k, name in bar:
-        bar.set_postfix_str(f"{name} K={k}")
-        env = make_env(task, num_agents=k, batch_size=[trials], seed=seed, expert_labels=False, device=device,
-                       **(env_kwargs or {}))
-        limit = 0.5 * env.d_lim if drift_limit is None else drift_limit
-        if faults is not None:
-            env = faults.apply(env, seed=seed)
-            policy = make_policy(name, env, channel=faults.channel(seed=seed))
-        else:
-            policy = make_policy(name, env)
-        if not deterministic:
-            torch.manual_seed(seed)
-        episodes = run_episodes(env, policy, deterministic=deterministic, hold_steps=hold_steps)
-        hold = None
-        if hold_steps:
-            hold = hold_outcome(episodes.goal, episodes.centroids, episodes.times, hold_steps=hold_steps,
-                                drift_limit=limit)
-        rows.append({"task": task, "policy": name, "num_agents": k, **summarize(episodes.times, hold)})
-    return rows
+    run = partial(_cell, task=task, trials=trials, seed=seed, env_kwargs={**(env_kwargs or {}), "device": device},
+                  make_policy=make_policy,
+                  deterministic=deterministic, faults=faults, hold_steps=hold_steps, drift_limit=drift_limit)
+    if workers > 1 and len(cells) > 1:
+        _check_cells(cells, task=task, seed=seed, env_kwargs={**(env_kwargs or {}), "device": device},
+                     make_policy=make_policy,
+                     faults=faults, hold_steps=hold_steps)
+    with tqdm(total=len(cells), desc="evaluate", disable=not progress, unit="cell") as bar:
+        def done(cell):
+            bar.set_postfix_str(f"{cell[1]} K={cell[0]}")
+            bar.update()
+
+        return ordered_map(run, cells, workers=workers, threads=torch.get_num_threads(), cost=lambda c: c[0],
+                           done=done)
+
+
+def _check_cells(cells, *, task, seed, env_kwargs, make_policy, faults, hold_steps) -> None:
+    """Raise here, before any worker starts, what every cell would raise there: a bad
+    option, env parameter or policy name (the torch RNG is left as it was)."""
+    if not isinstance(hold_steps, int) or hold_steps < 0:
+        raise ValueError(f"hold_steps must be an integer >= 0, got {hold_steps!r}")
+    with torch.random.fork_rng(devices=[]):
+        env = make_env(task, num_agents=min(k for k, _ in cells), batch_size=[1], seed=seed, expert_labels=False,
+                       **env_kwargs)
+        for name in dict.fromkeys(name for _, name in cells):
+            if faults is not None:
+                make_policy(name, env, channel=faults.channel(seed=seed))
+            else:
+                make_policy(name, env)
+
+
+def _cell(cell: tuple[int, str], *, task, trials, seed, env_kwargs, make_policy, deterministic, faults, hold_steps,
+          drift_limit) -> dict:
+    """The row of one (K, policy) cell: its own env and policy, from the seeds alone."""
+    k, name = cell
+    env = make_env(task, num_agents=k, batch_size=[trials], seed=seed, expert_labels=False, **env_kwargs)
+    limit = 0.5 * env.d_lim if drift_limit is None else drift_limit
+    if faults is not None:
+        env = faults.apply(env, seed=seed)
+        policy = make_policy(name, env, channel=faults.channel(seed=seed))
+    else:
+        policy = make_policy(name, env)
+    if not deterministic:
+        torch.manual_seed(seed)
+    episodes = run_episodes(env, policy, deterministic=deterministic, hold_steps=hold_steps)
+    hold = None
+    if hold_steps:
+        hold = hold_outcome(episodes.goal, episodes.centroids, episodes.times, hold_steps=hold_steps,
+                            drift_limit=limit)
+    return {"task": task, "policy": name, "num_agents": k, **summarize(episodes.times, hold)}
 
 
 def write_results(rows: list[dict], out_dir: str | Path, *, plot: bool = True) -> dict[str, Path]:

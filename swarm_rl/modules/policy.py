@@ -205,6 +205,13 @@ def make_primer(net: DistributedPolicyNet, num_agents: int, *, device: torch.dev
                 ) -> TensorDictPrimer:
     """Creates the zero message state ``("agents", "message")`` at every reset (on ``device``;
     ``None``: the env's)."""
-    message = Unbounded(shape=(num_agents, *net.inflow_shape), device=device)
+    return message_primer(net.inflow_shape, num_agents, device=device)
+
+
+def message_primer(inflow_shape: Sequence[int], num_agents: int, *, device: torch.device | str | None = None
+                   ) -> TensorDictPrimer:
+    """:func:`make_primer` from the per-agent message shape alone (``net.inflow_shape``), for
+    code that builds environments without the network (collection workers)."""
+    message = Unbounded(shape=(num_agents, *inflow_shape), device=device)
     spec = Composite({keys.AGENTS: Composite(message=message, shape=(num_agents,), device=device)}, device=device)
     return TensorDictPrimer(spec, reset_key="_reset", expand_specs=True)

@@ -1,7 +1,8 @@
 """Checkpoints: written atomically, read without running anything, bounded in size.
 
 A training checkpoint holds everything needed to resume exactly (network, optimizer, RNG
-states, the packed replay buffer of :mod:`swarm_rl.trainers.replay`, iteration); a policy
+states, the packed replay buffer of :mod:`swarm_rl.trainers.replay`, iteration, the number
+of collection workers); a policy
 file (``export_policy``) only what acting needs. Both are ``torch.save`` files of plain
 containers (dict, list, str, int, float, bool, None) and tensors, so :func:`load` reads
 them with ``torch.load(weights_only=True)``: a file whose pickle asks for anything else (a
@@ -33,7 +34,7 @@ FIELD_TYPES = {  # the type of every field a checkpoint may hold
     "format": (str,), "task": (str,), "net": _dict, "env_params": _dict, "state_dict": _dict,
     "config": _optional_dict, "versions": _dict, "numerics": _dict, "iteration": (int,),
     "metrics": _dict, "optimizer": _dict, "beta": (float, int), "rng": _dict, "buffer": _optional_dict,
-    "critic": _dict,
+    "critic": _dict, "workers": (int,),
 }
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, Optional
 
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
@@ -54,6 +55,21 @@ class CollectorSection:
     steps_per_batch: int = 48  # steps per swarm in one collector batch; each batch starts from resets
     beta: float = 0.0  # probability that the expert's action is executed (per swarm and step)
     beta_decay: float = 1.0  # beta is multiplied by this after every batch
+    # collection processes: 1 (default) = one process, the collector and the results of
+    # swarm-rl before workers existed, bit for bit; "auto" = every available core (at most
+    # env.num_envs). W > 1 splits the env.num_envs swarms over W workers (10 over 2: 5 + 5)
+    # with the same steps_per_batch, so the training budget is unchanged, and reseeds the
+    # workers before every batch from (seed, batch): a W-worker run repeats exactly with the
+    # same W and resumes exactly, but its starts and sampled actions differ from those of
+    # another W (so "auto" trains another policy on a machine with another core count). The
+    # default stays 1: at the default 10 swarms a worker's 5 cost what 10 do (per-step
+    # overhead), and 2 workers measured 1.5x the wall time of 1 (docs/benchmarks.md, Cores).
+    # A resumed run keeps its checkpoint's W. (trainers/collect.py)
+    workers: Any = 1
+    backend: str = "local"  # "local" (processes on this machine) or "ray" (torchrl's RayCollector)
+    # backend=ray: the Ray cluster to join (e.g. "127.0.0.1:6379"); null = the one this
+    # process already runs, else a new local one on 127.0.0.1 with collector.workers CPUs
+    ray_address: Optional[str] = None
 
 
 @dataclass
@@ -99,6 +115,9 @@ class EvalSection:
     final_trials: int = 25  # episodes per K of the final table
     baselines: list = field(default_factory=lambda: ["centralized", "circumcenter"])
     seed: int = 1000  # seed of evaluation initial states (distinct from training seeds)
+    # processes of the final table's (policy, K) cells: "auto" = every available core; its
+    # rows are those of 1, bit for bit (the periodic evaluations always run in-process)
+    workers: Any = "auto"
 
 
 @dataclass
@@ -159,6 +178,12 @@ def _check(cfg: DictConfig) -> None:
          f"must be a multiple of loss.segment_length ({cfg.loss.segment_length})")
     need(0.0 <= cfg.collector.beta <= 1.0, "collector.beta", "must lie in [0, 1]")
     need(0.0 <= cfg.collector.beta_decay <= 1.0, "collector.beta_decay", "must lie in [0, 1]")
+    workers = cfg.collector.workers
+    need(workers == "auto" or (type(workers) is int and 1 <= workers <= cfg.env.num_envs), "collector.workers",
+         f"must be 'auto' or an integer in [1, env.num_envs = {cfg.env.num_envs}]")
+    need(cfg.collector.backend in ("local", "ray"), "collector.backend", "must be 'local' or 'ray'")
+    need(cfg.collector.backend == "local" or cfg.env.num_envs % (1 if workers == "auto" else workers) == 0,
+         "collector.workers", f"must divide env.num_envs ({cfg.env.num_envs}) with collector.backend=ray")
     need(cfg.buffer.capacity >= 0, "buffer.capacity", "must be >= 0")
     need(cfg.buffer.batch_size >= 1, "buffer.batch_size", "must be >= 1")
     need(cfg.ppo.epochs >= 1, "ppo.epochs", "must be >= 1")
@@ -178,6 +203,8 @@ def _check(cfg: DictConfig) -> None:
     need(cfg.train.threads >= 1, "train.threads", "must be >= 1")
     need(cfg.eval.interval >= 0, "eval.interval", "must be >= 0")
     need(cfg.eval.trials >= 1 and cfg.eval.final_trials >= 1, "eval.trials", "must be >= 1")
+    need(cfg.eval.workers == "auto" or (type(cfg.eval.workers) is int and cfg.eval.workers >= 1), "eval.workers",
+         "must be 'auto' or an integer >= 1")
     need(cfg.logger.backend in ("csv", "tensorboard", "none"), "logger.backend",
          "must be 'csv', 'tensorboard' or 'none'")
     need(cfg.logger.checkpoint_interval >= 1, "logger.checkpoint_interval", "must be >= 1")
@@ -226,7 +253,7 @@ def training_params(cfg: DictConfig) -> dict:
     """``env.params`` of a training env, its graph in the dense layout: the replay buffer and
     PPO's segments store the ``[K, K]`` neighbour bins, whose shape does not change, where the
     sparse layout's lists change width from step to step (evaluation may use either layout)."""
-    params = dict(cfg.env.params)
+    params = OmegaConf.to_container(cfg.env.params)  # plain containers: collection workers rebuild envs from it
     layout = params.get("neighbours", "dense")
     if layout != "dense":
         raise ValueError(f"env.params.neighbours: training needs the dense layout, got {layout!r}")
