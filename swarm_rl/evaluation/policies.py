@@ -23,18 +23,21 @@ def load_learned_policy(path: str | Path, env, *, comm_size: int | None = None, 
 SHIELD_PREFIX = "shield:"
 
 
-def resolve_policy(name: str, env, *, channel=None):
+def resolve_policy(name: str, env, *, channel=None, named=None):
     """``centralized``/``circumcenter``/``averaging`` or a path to a ``.pt`` checkpoint
     (whose messages go through ``channel``; the laws send none). ``shield:NAME`` is policy
     ``NAME`` behind the connectivity shield (:mod:`swarm_rl.experts.shield`), which
-    replaces every action that could break a visibility link."""
+    replaces every action that could break a visibility link. ``named``: further names,
+    ``{name: factory(env, channel) -> policy}`` (a trainer's ``"learned"``)."""
     if name.startswith(SHIELD_PREFIX):
         from swarm_rl.experts.shield import ConnectivityShield
 
         inner = name[len(SHIELD_PREFIX):]
         if not inner or inner.startswith(SHIELD_PREFIX):
             raise ValueError(f"policy {name!r}: {SHIELD_PREFIX} must be followed by one policy name or file")
-        return ConnectivityShield(resolve_policy(inner, env, channel=channel), env)
+        return ConnectivityShield(resolve_policy(inner, env, channel=channel, named=named), env)
+    if named and name in named:
+        return named[name](env, channel)
     if name.endswith(".pt") or Path(name).is_file():
         return load_learned_policy(name, env, channel=channel)
     return make_law_policy(name, env)

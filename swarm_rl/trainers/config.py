@@ -118,6 +118,9 @@ class EvalSection:
     # processes of the final table's (policy, K) cells: "auto" = every available core; its
     # rows are those of 1, bit for bit (the periodic evaluations always run in-process)
     workers: Any = "auto"
+    # the final table also runs the learned policy behind the connectivity shield
+    # ("shield:learned", swarm_rl/experts/shield.py: no visibility link of the start breaks)
+    shield: bool = False
 
 
 @dataclass

@@ -17,7 +17,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from swarm_rl.evaluation import evaluate, format_table, write_results
-from swarm_rl.evaluation.policies import resolve_policy
+from swarm_rl.evaluation.policies import SHIELD_PREFIX, resolve_policy
 from swarm_rl.parallel import available_cpus
 from swarm_rl.trainers import checkpoint as ckpt
 
@@ -33,9 +33,8 @@ class LearnedOrNamed:
     def __call__(self, name, env, *, channel=None):
         from swarm_rl.modules.policy import make_actor
 
-        if name == "learned":
-            return make_actor(self.net, channel=channel)
-        return resolve_policy(name, env, channel=channel)
+        learned = {"learned": lambda env, channel: make_actor(self.net, channel=channel)}
+        return resolve_policy(name, env, channel=channel, named=learned)
 
 
 def policy_evaluator(cfg: DictConfig, net) -> Callable:
@@ -131,8 +130,8 @@ def final_evaluation(cfg: DictConfig, evaluate_policies: Callable, checkpoint_pa
     files, and ``policy.pt``. (The periodic evaluations stay in this process: too small to
     pay for starting workers.)"""
     workers = available_cpus() if cfg.eval.workers == "auto" else cfg.eval.workers
-    rows = evaluate_policies(list(cfg.eval.final_agents), cfg.eval.final_trials, [*cfg.eval.baselines, "learned"],
-                             workers=workers)
+    policies = [*cfg.eval.baselines, "learned", *([f"{SHIELD_PREFIX}learned"] if cfg.eval.shield else [])]
+    rows = evaluate_policies(list(cfg.eval.final_agents), cfg.eval.final_trials, policies, workers=workers)
     write_results(rows, out_dir / "eval")
     ckpt.export_policy(ckpt.load(checkpoint_path), out_dir / "policy.pt")
     print(format_table(rows))
