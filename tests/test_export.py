@@ -14,6 +14,7 @@ from swarm_rl.envs import geometry, make_env
 from swarm_rl.export import FORMAT, export_agent, metadata_path
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor
 from swarm_rl.trainers.checkpoint import build_net, load, policy_payload, save_atomic
+from examples_loader import load_example  # tests/examples_loader.py
 
 ROOT = Path(__file__).resolve().parents[1]
 CHECKPOINTS = ["rendezvous_n25", "rendezvous_n0", "particle_assignment_n25"]
@@ -22,10 +23,7 @@ NUM_INPUTS = 1000
 
 
 def _example():
-    spec = importlib.util.spec_from_file_location("onboard_agent", ROOT / "examples" / "onboard_agent.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_example("onboard_agent")
 
 
 onboard = _example()

@@ -1,6 +1,5 @@
 """PettingZoo interop: one swarm of each task as a ParallelEnv, checked by PettingZoo's own tests."""
 
-import importlib.util
 import warnings
 from pathlib import Path
 
@@ -22,6 +21,7 @@ from torchrl.data import Binary, Bounded, Categorical, OneHot, Unbounded  # noqa
 
 from swarm_rl.interop.pettingzoo import parallel_env  # noqa: E402
 from swarm_rl.interop.spaces import agent_space, per_agent  # noqa: E402
+from examples_loader import load_example  # tests/examples_loader.py
 
 ROOT = Path(__file__).resolve().parents[1]
 TASKS = ["rendezvous", "particle_assignment"]
@@ -29,10 +29,7 @@ K = 5
 
 
 def _example():
-    spec = importlib.util.spec_from_file_location("pettingzoo_agent", ROOT / "examples" / "pettingzoo_agent.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_example("pettingzoo_agent")
 
 
 @pytest.mark.parametrize("spec, expected", [
