@@ -4,7 +4,7 @@ Agent-steps per second of ``ParticleAssignmentEnv`` with random actions through
 ``step_and_maybe_reset`` (one torch thread, each run in a fresh process, as in
 ``env_throughput.py``), for three experts in one run: no labels, the cold exact solver
 (one full bottleneck solve per swarm and step, the expert before its warm start), and the
-warm-started exact solver (:mod:`swarm_rl.experts.assignment_warm`, the env's expert).
+warm-started exact solver (:mod:`swarm_rl.core.assignment_warm`, the env's expert).
 
     python benchmarks/assignment_throughput.py                 # K = 100, B = 32 and K = 1000, B = 1
     python benchmarks/assignment_throughput.py --points 100x32 --seconds 5

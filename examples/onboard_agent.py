@@ -53,7 +53,7 @@ def load_agent(program: str | Path) -> tuple[torch.nn.Module, dict]:
 
 
 def radial_bins(relative: torch.Tensor, *, r_in: float, num_sectors: int) -> torch.Tensor:
-    """Bin of each relative position, as in ``swarm_rl.envs.geometry.radial_bins``.
+    """Bin of each relative position, as in ``swarm_rl.core.geometry.radial_bins``.
 
     relative [M, 2] float32 -> [M] int64 in 0 .. num_sectors
     """

@@ -25,7 +25,7 @@ from torch import nn
 
 from swarm_rl.envs import make_env
 from swarm_rl.modules.policy import DistributedPolicyNet
-from swarm_rl.trainers import checkpoint as ckpt
+from swarm_rl.io import checkpoint as ckpt
 
 FORMAT = "swarm-rl-agent/1"
 SUFFIXES = {"export": ".pt2", "torchscript": ".pt", "onnx": ".onnx"}

@@ -14,7 +14,7 @@ EXPERT_ACTION = (AGENTS, "expert_action")  # [*B, K] the centralized expert's la
 EXPERT_TARGET = (AGENTS, "expert_target")  # [*B, K] int64 target of each agent in the expert's assignment
 ADJACENCY = (AGENTS, "adjacency")  # [*B, K, K] bool, i sees j
 NEIGHBOUR_BINS = (AGENTS, "neighbour_bins")  # [*B, K, K] bin of j in i's view, P = none
-# (sparse layout, swarm_rl.envs.neighbours: [*B, K, D], the bin of neighbours[..., i, d])
+# (sparse layout, swarm_rl.core.neighbours: [*B, K, D], the bin of neighbours[..., i, d])
 NEIGHBOURS = (AGENTS, "neighbours")  # [*B, K, D] int64 neighbour lists, ascending, K = padding
 MESSAGE = (AGENTS, "message")  # recurrent message state (primed by the policy)
 REWARD = (AGENTS, "reward")  # [*B, K, 1]

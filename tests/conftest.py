@@ -43,7 +43,7 @@ def _train_until_killed(args: list[str], out_dir, *, iterations: int, after: int
     import sys
     import time
 
-    from swarm_rl.trainers import checkpoint as ckpt
+    from swarm_rl.io import checkpoint as ckpt
 
     checkpoint = out_dir / "checkpoint.pt"
     proc = subprocess.Popen([sys.executable, "-m", "swarm_rl.cli", "train", "--no-progress", *args],

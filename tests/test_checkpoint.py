@@ -10,7 +10,7 @@ import torch
 
 from swarm_rl import numerics
 from swarm_rl.cli import main
-from swarm_rl.trainers import checkpoint as ckpt
+from swarm_rl.io import checkpoint as ckpt
 from swarm_rl.trainers.config import load_config
 from swarm_rl.trainers.dagger import train
 

@@ -9,7 +9,7 @@ from swarm_rl.cli import main as cli
 from swarm_rl.envs import make_env
 from swarm_rl.modules.mixture import ExpertMixture
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor, make_primer
-from swarm_rl.trainers import checkpoint as ckpt
+from swarm_rl.io import checkpoint as ckpt
 from swarm_rl.trainers.collect import batch_seed, make_collection, resolve_workers, split_envs
 from swarm_rl.trainers.config import load_config
 from swarm_rl.trainers.dagger import train

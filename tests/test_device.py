@@ -18,11 +18,11 @@ from swarm_rl import keys
 from swarm_rl.cli import main as cli
 from swarm_rl.devices import PACKAGE_DIR, check_device, strict_device
 from swarm_rl.envs import RendezvousEnv, make_env
-from swarm_rl.envs.geometry import visible_bins
+from swarm_rl.core.geometry import visible_bins
 from swarm_rl.evaluation import evaluate
 from swarm_rl.modules import MessageChannel, route, unroll
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor, make_primer
-from swarm_rl.trainers import checkpoint as ckpt
+from swarm_rl.io import checkpoint as ckpt
 from swarm_rl.trainers import dagger, finetune_ppo
 from swarm_rl.trainers.config import load_config
 from swarm_rl.transforms import ExpertLabels, Faults, NeighbourGraph

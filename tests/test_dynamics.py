@@ -2,7 +2,7 @@ import torch
 
 from swarm_rl import keys
 from swarm_rl.envs import RendezvousEnv
-from swarm_rl.envs.dynamics import clip_norm, double_integrator, pd_control, repulsion
+from swarm_rl.core.dynamics import clip_norm, double_integrator, pd_control, repulsion
 
 
 def test_constant_waypoint_matches_closed_form():

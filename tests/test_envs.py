@@ -9,7 +9,7 @@ from torchrl.envs.utils import check_env_specs
 from swarm_rl import keys
 from swarm_rl.envs import ParticleAssignmentEnv, RendezvousEnv, make_env
 from swarm_rl.envs.starts import sample_disc, sample_patch
-from swarm_rl.envs.geometry import is_connected, pairwise_squared_distances, visibility
+from swarm_rl.core.geometry import is_connected, pairwise_squared_distances, visibility
 from swarm_rl.evaluation import run_episodes
 from swarm_rl.experts import make_policy
 

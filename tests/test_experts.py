@@ -1,10 +1,10 @@
 """Exactness of the centralized experts' building blocks against brute-force oracles.
 
-* :func:`swarm_rl.experts.sec.smallest_enclosing_circle` against the smallest of all
+* :func:`swarm_rl.core.sec.smallest_enclosing_circle` against the smallest of all
   diameter (2-point) and circumcircle (3-point) candidates that enclose every point.
-* :func:`swarm_rl.experts.assignment.bottleneck_assignment` against enumeration of every
+* :func:`swarm_rl.core.assignment.bottleneck_assignment` against enumeration of every
   permutation (or injection, K < M): minimal bottleneck, then least total cost.
-* :func:`swarm_rl.experts.assignment_warm.warm_bottleneck_assignment` against the same
+* :func:`swarm_rl.core.assignment_warm.warm_bottleneck_assignment` against the same
   oracle from any start (right, stale, wrong, none), and against the cold solver.
 """
 
@@ -21,10 +21,10 @@ from hypothesis import strategies as st
 
 from swarm_rl import keys
 from swarm_rl.envs import make_env
-from swarm_rl.envs.geometry import relative_positions, safe_norm
-from swarm_rl.experts.assignment import bottleneck_assignment
-from swarm_rl.experts.assignment_warm import warm_bottleneck_assignment
-from swarm_rl.experts.sec import smallest_enclosing_circle
+from swarm_rl.core.geometry import relative_positions, safe_norm
+from swarm_rl.core.assignment import bottleneck_assignment
+from swarm_rl.core.assignment_warm import warm_bottleneck_assignment
+from swarm_rl.core.sec import smallest_enclosing_circle
 
 RTOL = 1e-6
 

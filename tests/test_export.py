@@ -10,10 +10,11 @@ from tensordict import TensorDict
 
 from swarm_rl import keys
 from swarm_rl.cli import main
-from swarm_rl.envs import geometry, make_env
+from swarm_rl.core import geometry
+from swarm_rl.envs import make_env
 from swarm_rl.export import FORMAT, export_agent, metadata_path
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor
-from swarm_rl.trainers.checkpoint import build_net, load, policy_payload, save_atomic
+from swarm_rl.io.checkpoint import build_net, load, policy_payload, save_atomic
 from examples_loader import load_example  # tests/examples_loader.py
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -177,7 +177,7 @@ def test_cli_evaluates_under_faults(tmp_path, capsys):
 
 
 def test_distributed_laws_read_the_measured_offsets_when_given():
-    from swarm_rl.envs.geometry import relative_positions
+    from swarm_rl.core.geometry import relative_positions
     from swarm_rl.experts.laws import averaging_law, circumcenter_law
 
     td = _env(k=8).reset()

@@ -10,7 +10,7 @@ from swarm_rl.evaluation.policies import load_learned_policy
 from swarm_rl.modules.critic import CentralizedCritic, make_critic
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor, make_primer
 from swarm_rl.objectives.ppo import FinetuneLoss, reference_kl
-from swarm_rl.trainers import checkpoint as ckpt
+from swarm_rl.io import checkpoint as ckpt
 from swarm_rl.trainers import dagger, finetune_ppo
 from swarm_rl.trainers.config import load_config
 from swarm_rl.trainers.dagger import to_segments

@@ -5,7 +5,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm_rl.envs.geometry import (
+from swarm_rl.core.geometry import (
     action_centres,
     bin_counts,
     diameter,

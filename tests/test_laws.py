@@ -11,7 +11,7 @@ import torch
 
 from swarm_rl import keys
 from swarm_rl.envs import ParticleAssignmentEnv, RendezvousEnv
-from swarm_rl.envs.geometry import action_centres
+from swarm_rl.core.geometry import action_centres
 from swarm_rl.evaluation import run_episodes
 from swarm_rl.experts.laws import (
     assignment_expert,

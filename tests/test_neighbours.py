@@ -7,9 +7,9 @@ from torchrl.envs.utils import check_env_specs
 from swarm_rl import keys
 from swarm_rl.envs import make_env
 from swarm_rl.envs._base import AUTO_SPARSE_FROM
-from swarm_rl.envs.dynamics import repulsion
-from swarm_rl.envs.geometry import action_centres, is_connected, pairwise_squared_distances, visibility, visible_bins
-from swarm_rl.envs.neighbours import (
+from swarm_rl.core.dynamics import repulsion
+from swarm_rl.core.geometry import action_centres, is_connected, pairwise_squared_distances, visibility, visible_bins
+from swarm_rl.core.neighbours import (
     diameter_sparse,
     is_connected_lists,
     is_connected_pairs,
@@ -29,7 +29,7 @@ S, P = 8, 9
 @pytest.fixture(autouse=True, params=["cells", "all_pairs"])
 def pair_search(request, monkeypatch):
     """Every test runs with the cell list and with the all-pairs search of small sets."""
-    from swarm_rl.envs import neighbours
+    from swarm_rl.core import neighbours
 
     monkeypatch.setattr(neighbours, "ALL_PAIRS_BELOW", 0 if request.param == "cells" else 1 << 40)
     return request.param
@@ -335,7 +335,7 @@ def test_training_envs_keep_the_dense_layout():
 def test_unrolled_segments_give_the_same_logits_in_both_layouts():
     from tensordict import TensorDict
 
-    from swarm_rl.envs.neighbours import widen_lists
+    from swarm_rl.core.neighbours import widen_lists
     from swarm_rl.modules.unroll import unroll
 
     torch.manual_seed(0)

@@ -34,7 +34,7 @@ def test_constraints_pin_the_core_stack():
         assert name in pins
 
 
-@pytest.mark.parametrize("module", ["swarm_rl.experts.sec", "swarm_rl.envs.geometry", "swarm_rl.cli"])
+@pytest.mark.parametrize("module", ["swarm_rl.core.sec", "swarm_rl.core.geometry", "swarm_rl.cli"])
 def test_every_package_imports_first_in_a_fresh_interpreter(module):
     subprocess.run([sys.executable, "-c", f"import {module}"], check=True)
 

@@ -3,7 +3,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm_rl.envs.geometry import visible_bins
+from swarm_rl.core.geometry import visible_bins
 from swarm_rl.modules.routing import route
 
 

@@ -24,7 +24,7 @@ from swarm_rl.reproduce.common import Settings
 from swarm_rl.reproduce.training import COMM_SWEEP, member_path, member_sweep
 from swarm_rl.sweep import expand, load_sweep, parse_sweep, run_sweep
 from swarm_rl.sweep.run import state
-from swarm_rl.trainers import checkpoint as ckpt
+from swarm_rl.io import checkpoint as ckpt
 from swarm_rl.trainers.config import CONFIG_DIR, load_config
 from swarm_rl.trainers.dagger import train
 

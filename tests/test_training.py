@@ -7,7 +7,7 @@ from swarm_rl import keys
 from swarm_rl.cli import main as cli
 from swarm_rl.envs import ParticleAssignmentEnv, RendezvousEnv
 from swarm_rl.evaluation.policies import load_learned_policy
-from swarm_rl.trainers import checkpoint as ckpt
+from swarm_rl.io import checkpoint as ckpt
 from swarm_rl.trainers import dagger
 from swarm_rl.trainers.config import load_config, training_starts
 from swarm_rl.trainers.dagger import train

@@ -2,7 +2,6 @@
 
 import inspect
 
-from swarm_rl.envs import geometry  # noqa: F401  (imported first: the experts build on it)
 from swarm_rl.envs._base import SwarmEnv
 from swarm_rl.envs.particle_assignment import ParticleAssignmentEnv
 from swarm_rl.envs.rendezvous import RendezvousEnv

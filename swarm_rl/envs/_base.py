@@ -25,9 +25,9 @@ from torchrl.envs import EnvBase
 
 from swarm_rl import keys
 from swarm_rl.envs import checks, rewards
-from swarm_rl.envs.dynamics import clip_norm, double_integrator, pd_control
-from swarm_rl.envs.geometry import action_centres, is_connected, num_bins
-from swarm_rl.envs.neighbours import is_connected_lists, widen_lists
+from swarm_rl.core.dynamics import clip_norm, double_integrator, pd_control
+from swarm_rl.core.geometry import action_centres, is_connected, num_bins
+from swarm_rl.core.neighbours import is_connected_lists, widen_lists
 
 NEIGHBOUR_LAYOUTS = ("dense", "sparse", "auto")
 AUTO_SPARSE_FROM = 200  # "auto": the sparse layout from this many agents on (benchmarks/env_throughput.py)
@@ -56,7 +56,7 @@ class SwarmEnv(EnvBase):
             ``neighbour_bins`` as ``[K, K]`` tensors (``K^2`` time and memory);
             ``"sparse"``: a cell list (``O(K * degree)``) and neighbour lists,
             ``("agents", "neighbours")`` and ``neighbour_bins`` of shape ``[K, D]`` with ``D``
-            the batch's largest degree, no ``adjacency`` (:mod:`swarm_rl.envs.neighbours`);
+            the batch's largest degree, no ``adjacency`` (:mod:`swarm_rl.core.neighbours`);
             ``"auto"`` (default): sparse from ``K = AUTO_SPARSE_FROM`` on. Both give the same
             observations, goals, labels and (through :func:`~swarm_rl.modules.route`) messages.
         goal_hold: ``0`` (default) terminates an episode at the first step at which its goal

@@ -11,15 +11,15 @@ from torchrl.data import Categorical, Unbounded
 from swarm_rl import keys
 from swarm_rl.envs._base import SwarmEnv
 from swarm_rl.envs.checks import non_negative, positive
-from swarm_rl.envs.dynamics import pd_control, repulsion
-from swarm_rl.envs.geometry import (
+from swarm_rl.core.dynamics import pd_control, repulsion
+from swarm_rl.core.geometry import (
     edge_bins_and_counts,
     is_connected,
     pairwise_squared_distances,
     visibility,
     visible_bins,
 )
-from swarm_rl.envs.neighbours import is_connected_pairs, neighbour_view, radius_pairs, within
+from swarm_rl.core.neighbours import is_connected_pairs, neighbour_view, radius_pairs, within
 from swarm_rl.envs.rewards import assignment_reward
 from swarm_rl.envs.starts import sample_disc
 from swarm_rl.experts.laws import warm_assignment_expert

@@ -8,8 +8,8 @@ from torchrl.data import Unbounded
 
 from swarm_rl.envs._base import SwarmEnv
 from swarm_rl.envs.checks import non_negative
-from swarm_rl.envs.geometry import visible_bins
-from swarm_rl.envs.neighbours import diameter_sparse, neighbour_view
+from swarm_rl.core.geometry import visible_bins
+from swarm_rl.core.neighbours import diameter_sparse, neighbour_view
 from swarm_rl.envs.rewards import rendezvous_reward
 from swarm_rl.envs.starts import check_start, sample_patch, sample_start
 from swarm_rl.experts.laws import rendezvous_expert
@@ -100,7 +100,7 @@ class RendezvousEnv(SwarmEnv):
 
     def _observe_sparse(self, state: TensorDict, failed: torch.Tensor | None) -> dict[str, torch.Tensor]:
         """:meth:`_observe` without ``K x K`` tensors: neighbour lists and the diameter of the
-        agents on the rim (:func:`~swarm_rl.envs.neighbours.diameter_sparse`)."""
+        agents on the rim (:func:`~swarm_rl.core.neighbours.diameter_sparse`)."""
         positions = state["positions"]
         view = neighbour_view(positions, d_lim=self.d_lim, r_in=self.r_in, num_sectors=self.num_sectors)
         diameter = diameter_sparse(positions, None if failed is None else ~failed)  # [B]

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import torch
 
-from swarm_rl.envs.geometry import pairwise_squared_distances
+from swarm_rl.core.geometry import pairwise_squared_distances
 
 
 def step_penalty(terminated: torch.Tensor, weight: float) -> torch.Tensor:

@@ -44,7 +44,7 @@ from collections.abc import Callable, Sequence
 
 import torch
 
-from swarm_rl.envs.geometry import pairwise_squared_distances, visibility
+from swarm_rl.core.geometry import pairwise_squared_distances, visibility
 
 
 def sample_disc(shape: Sequence[int], radius: float, generator: torch.Generator, device) -> torch.Tensor:

@@ -12,7 +12,7 @@ def load_learned_policy(path: str | Path, env, *, comm_size: int | None = None, 
     bin-count, observation or (when given) message-size mismatch. ``channel``: a
     :class:`~swarm_rl.modules.MessageChannel` with faults (default: perfect)."""
     from swarm_rl.modules.policy import make_actor
-    from swarm_rl.trainers.checkpoint import POLICY_FIELDS, build_net, check_compatible, load
+    from swarm_rl.io.checkpoint import POLICY_FIELDS, build_net, check_compatible, load
 
     payload = load(path, require=POLICY_FIELDS)
     check_compatible(payload, task=env.task, num_bins=env.num_bins, obs_dim=env.observation_dim,

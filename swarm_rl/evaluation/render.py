@@ -15,7 +15,7 @@ from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
 from matplotlib.collections import EllipseCollection  # noqa: E402
 
 from swarm_rl import keys  # noqa: E402
-from swarm_rl.envs.geometry import farthest_pair  # noqa: E402
+from swarm_rl.core.geometry import farthest_pair  # noqa: E402
 
 
 def _limits(frames) -> tuple[float, float, float, float]:

@@ -1,8 +1,7 @@
 """Centralized experts (smallest enclosing circle, bottleneck assignment) and baselines."""
 
-import swarm_rl.envs  # noqa: F401  (the environments label with these experts: load them first)
-from swarm_rl.experts.assignment import bottleneck_assignment
-from swarm_rl.experts.assignment_warm import warm_bottleneck_assignment
+from swarm_rl.core.assignment import bottleneck_assignment
+from swarm_rl.core.assignment_warm import warm_bottleneck_assignment
 from swarm_rl.experts.laws import (
     assignment_expert,
     averaging_law,
@@ -11,7 +10,7 @@ from swarm_rl.experts.laws import (
     warm_assignment_expert,
 )
 from swarm_rl.experts.policies import POLICIES, LawPolicy, make_policy
-from swarm_rl.experts.sec import smallest_enclosing_circle
+from swarm_rl.core.sec import smallest_enclosing_circle
 
 __all__ = [
     "smallest_enclosing_circle",

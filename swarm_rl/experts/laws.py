@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import torch
 
-from swarm_rl.envs.geometry import nearest_action, relative_positions, safe_norm
-from swarm_rl.experts.assignment import bottleneck_assignment
-from swarm_rl.experts.assignment_warm import warm_bottleneck_assignment
-from swarm_rl.experts.sec import smallest_enclosing_circle
+from swarm_rl.core.geometry import nearest_action, relative_positions, safe_norm
+from swarm_rl.core.assignment import bottleneck_assignment
+from swarm_rl.core.assignment_warm import warm_bottleneck_assignment
+from swarm_rl.core.sec import smallest_enclosing_circle
 
 
 def rendezvous_expert(
@@ -45,7 +45,7 @@ def warm_assignment_expert(
     previous: torch.Tensor, prices: torch.Tensor,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """:func:`assignment_expert` warm-started from the previous step's assignment and prices
-    (:func:`~swarm_rl.experts.assignment_warm.warm_bottleneck_assignment`; rows of
+    (:func:`~swarm_rl.core.assignment_warm.warm_bottleneck_assignment`; rows of
     ``previous`` that are not a permutation, e.g. ``-1`` after a reset, are solved cold).
 
     positions [*B, K, 2], targets [*B, K, 2], centres [P, 2], previous [*B, K], prices
@@ -67,7 +67,7 @@ def _local_view(positions: torch.Tensor, graph: torch.Tensor, relative: torch.Te
     given, e.g. noisy) and a mask [*B, K, N] of self + neighbours.
 
     ``graph`` is the dense adjacency [*B, K, K] bool (then ``N = K``) or neighbour lists
-    [*B, K, D] int64 padded with ``K`` (the sparse layout, :mod:`swarm_rl.envs.neighbours`;
+    [*B, K, D] int64 padded with ``K`` (the sparse layout, :mod:`swarm_rl.core.neighbours`;
     then ``N = D + 1``: the agent itself filed among its neighbours in index order, so that
     both layouts present the same points in the same order)."""
     if graph.dtype != torch.bool:

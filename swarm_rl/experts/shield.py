@@ -32,8 +32,8 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, exploration_type
 
 from swarm_rl import keys
-from swarm_rl.envs.dynamics import clip_norm, double_integrator, pd_control
-from swarm_rl.envs.geometry import safe_norm
+from swarm_rl.core.dynamics import clip_norm, double_integrator, pd_control
+from swarm_rl.core.geometry import safe_norm
 
 
 def braking_points(positions: torch.Tensor, velocities: torch.Tensor, *, dt: float, kd: float) -> torch.Tensor:
@@ -46,7 +46,7 @@ def braking_points(positions: torch.Tensor, velocities: torch.Tensor, *, dt: flo
 def graph_pairs(graph: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """The visible pairs of a batch of swarms as flat ``(batch * K + i, batch * K + j)``
     indices, from either graph layout: an adjacency [*B, K, K] bool or neighbour lists
-    [*B, K, D] int64 padded with ``K`` (:mod:`swarm_rl.envs.neighbours`)."""
+    [*B, K, D] int64 padded with ``K`` (:mod:`swarm_rl.core.neighbours`)."""
     k = graph.shape[-2]
     if graph.dtype == torch.bool:
         n, i, j = graph.reshape(-1, k, graph.shape[-1]).nonzero(as_tuple=True)

@@ -25,7 +25,7 @@ from torchrl.envs.libs.vmas import VmasEnv
 from vmas.simulator.core import Agent, Sphere, World
 from vmas.simulator.scenario import BaseScenario
 
-from swarm_rl.envs.geometry import is_connected, pairwise_squared_distances, visibility
+from swarm_rl.core.geometry import is_connected, pairwise_squared_distances, visibility
 from swarm_rl.modules.policy import make_actor
 from swarm_rl.transforms import ExpertLabels, NeighbourGraph, WaypointController
 
@@ -120,7 +120,7 @@ def make_vmas_rendezvous(
 def vmas_policy(checkpoint: str | Path, *, num_sectors: int = 8):
     """The checkpoint's rendezvous policy, reading the bins that ``make_vmas_rendezvous``
     writes (with the same ``num_sectors``; a mismatch is a clear error)."""
-    from swarm_rl.trainers.checkpoint import POLICY_FIELDS, build_net, check_compatible, load
+    from swarm_rl.io.checkpoint import POLICY_FIELDS, build_net, check_compatible, load
 
     payload = load(checkpoint, require=POLICY_FIELDS)
     check_compatible(payload, task="rendezvous", num_bins=1 + num_sectors, obs_dim=1 + num_sectors)

@@ -10,7 +10,7 @@ one vector (the paper's rendezvous variant). The computation runs on the edge li
 graph, so it costs ``O(edges * n)`` and is differentiable in ``message_out``; the same
 function serves acting and the training unroll. The graph comes either as the dense
 ``[*B, K, K]`` bins or as neighbour lists (the sparse layout of large swarms,
-:mod:`swarm_rl.envs.neighbours`); both give the same links in the same order, so the same
+:mod:`swarm_rl.core.neighbours`); both give the same links in the same order, so the same
 inflow.
 """
 
@@ -71,7 +71,7 @@ def route(
         message_out: [*B, K, P, n] what each agent sends towards each of its bins.
         neighbour_bins: [*B, K, K] int64, ``bins[i, j]`` the bin of ``j`` in ``i``'s view,
             ``P`` where ``j`` is not a neighbour of ``i``; with ``neighbours``, the sparse
-            layout [*B, K, D] instead (:mod:`swarm_rl.envs.neighbours`).
+            layout [*B, K, D] instead (:mod:`swarm_rl.core.neighbours`).
         neighbours: [*B, K, D] int64 neighbour lists (ascending, padded with ``K``), or
             ``None`` for the dense layout. Both layouts give the same inflow.
         reduce: ``"mean"`` returns the per-bin inflow [*B, K, P, n]; ``"sum"`` sums it over

@@ -18,7 +18,7 @@ from swarm_rl.reproduce.comm_sweep import QUICK as SWEEP_QUICK
 from swarm_rl.reproduce.comm_sweep import label, members
 from swarm_rl.reproduce.common import Settings, checkpoint_info
 from swarm_rl.reproduce.figures import save
-from swarm_rl.trainers.checkpoint import POLICY_FIELDS, build_net, load
+from swarm_rl.io.checkpoint import POLICY_FIELDS, build_net, load
 
 NAME = "comm_analysis"
 TITLE = "Communication analysis of the n = 2 policy"

@@ -72,7 +72,7 @@ def evaluate_labelled(*, task: str, policies: dict[str, str | Path], trials_per_
 
 def checkpoint_info(path: str | Path) -> dict:
     """Path, training iterations and stored config of a policy file (for the report)."""
-    from swarm_rl.trainers.checkpoint import load
+    from swarm_rl.io.checkpoint import load
 
     payload = load(path)
     return {"path": _relative(path), "task": payload["task"], "net": payload["net"],

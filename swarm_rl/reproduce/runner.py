@@ -15,7 +15,7 @@ from swarm_rl.reproduce.common import Settings, write_section
 
 def machine() -> dict:
     """CPU model, cores, torch threads and library versions of this run."""
-    from swarm_rl.trainers.checkpoint import library_versions
+    from swarm_rl.io.checkpoint import library_versions
 
     cpu = platform.processor() or "unknown"
     try:

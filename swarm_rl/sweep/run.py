@@ -104,7 +104,7 @@ def train_run(run: Run) -> dict:
     now = state(run)
     if now == "done":
         return record(run)
-    from swarm_rl.trainers import checkpoint as ckpt
+    from swarm_rl.io import checkpoint as ckpt
     from swarm_rl.trainers import train
     from swarm_rl.trainers.config import load_config
 

@@ -28,7 +28,7 @@ from swarm_rl.envs import make_env
 from swarm_rl.modules.mixture import ExpertMixture
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor
 from swarm_rl.objectives import ImitationLoss
-from swarm_rl.trainers import checkpoint as ckpt
+from swarm_rl.io import checkpoint as ckpt
 from swarm_rl.trainers.collect import make_collection, resolve_workers
 from swarm_rl.trainers.config import load_config, training_params, training_starts
 from swarm_rl.trainers.replay import PackedReplayBuffer

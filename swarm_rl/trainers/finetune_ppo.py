@@ -29,7 +29,7 @@ from swarm_rl.envs import make_env
 from swarm_rl.modules.critic import CentralizedCritic, make_critic
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor
 from swarm_rl.objectives.ppo import FinetuneLoss
-from swarm_rl.trainers import checkpoint as ckpt
+from swarm_rl.io import checkpoint as ckpt
 from swarm_rl.trainers.collect import make_collection, resolve_workers
 from swarm_rl.trainers.config import training_params, training_starts
 from swarm_rl.trainers.dagger import to_segments

@@ -19,7 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 from swarm_rl.evaluation import evaluate, format_table, write_results
 from swarm_rl.evaluation.policies import SHIELD_PREFIX, resolve_policy
 from swarm_rl.parallel import available_cpus
-from swarm_rl.trainers import checkpoint as ckpt
+from swarm_rl.io import checkpoint as ckpt
 
 
 @dataclass(frozen=True)

@@ -15,8 +15,8 @@ from torchrl.data import Categorical, Composite
 from torchrl.envs import Transform
 
 from swarm_rl import keys
-from swarm_rl.envs.dynamics import clip_norm, pd_control
-from swarm_rl.envs.geometry import action_centres, num_bins
+from swarm_rl.core.dynamics import clip_norm, pd_control
+from swarm_rl.core.geometry import action_centres, num_bins
 
 
 class WaypointController(Transform):

@@ -4,13 +4,13 @@ Given per-agent positions ([*B, K, 2] under ``positions_key``) it writes what th
 environments of this package emit: ``("agents", "adjacency")`` [*B, K, K],
 ``("agents", "neighbour_bins")`` [*B, K, K] (P = not a neighbour) and the counts of
 neighbours per bin ``("agents", "observation")`` [*B, K, P]. It runs the same function as
-the environments (:func:`swarm_rl.envs.geometry.visible_bins`), so on their own positions it
+the environments (:func:`swarm_rl.core.geometry.visible_bins`), so on their own positions it
 reproduces their output exactly. Two fault models are options: Gaussian noise on the
 relative positions each agent measures (then ``("agents", "relative_positions")`` holds the
 noisy offsets) and a visibility radius below the one that defines the bins' geometry.
 With ``neighbours="sparse"`` it writes the sparse layout instead (neighbour lists
 ``("agents", "neighbours")`` and ``neighbour_bins`` [*B, K, D], no adjacency; a cell list,
-:func:`swarm_rl.envs.neighbours.neighbour_view`), as the environments do for large swarms.
+:func:`swarm_rl.core.neighbours.neighbour_view`), as the environments do for large swarms.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import Transform
 
 from swarm_rl import keys
-from swarm_rl.envs.geometry import (
+from swarm_rl.core.geometry import (
     bin_counts,
     masked_bins,
     num_bins,
@@ -31,7 +31,7 @@ from swarm_rl.envs.geometry import (
     visibility,
     visible_bins,
 )
-from swarm_rl.envs.neighbours import neighbour_view
+from swarm_rl.core.neighbours import neighbour_view
 from swarm_rl.transforms._specs import agent_count, finite, set_agent_entry
 
 

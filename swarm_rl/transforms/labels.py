@@ -14,7 +14,7 @@ from torchrl.data import Categorical, Composite
 from torchrl.envs import Transform
 
 from swarm_rl import keys
-from swarm_rl.envs.geometry import action_centres, num_bins
+from swarm_rl.core.geometry import action_centres, num_bins
 from swarm_rl.experts.laws import assignment_expert, rendezvous_expert
 from swarm_rl.transforms._specs import agent_count, finite, set_agent_entry
 

@@ -2,7 +2,7 @@
 
 Targets do not move and agents move little per step, so the previous assignment and its
 target prices (the assignment problem's dual) are almost right for the new costs. Both
-halves of the cold solver (:mod:`swarm_rl.experts.assignment`) are redone from them,
+halves of the cold solver (:mod:`swarm_rl.core.assignment`) are redone from them,
 exactly:
 
 1. The bottleneck ``tau*``. The largest cost ``t`` the previous assignment uses now is an
@@ -41,7 +41,7 @@ import numpy as np
 import torch
 from scipy.optimize import linear_sum_assignment
 
-from swarm_rl.experts.assignment import bottleneck_assignment_numpy, checked_cost_shape
+from swarm_rl.core.assignment import bottleneck_assignment_numpy, checked_cost_shape
 
 PRICE_SWEEPS = 4  # Bellman-Ford sweeps of the prices per step (a warm start only, any count is exact)
 COLD_PRICE_SWEEPS = 64  # after a cold solve, whose prices start from zero

@@ -1,6 +1,6 @@
 """Neighbourhoods of large swarms in ``O(K * degree)``: a cell list and neighbour lists.
 
-The dense functions of :mod:`swarm_rl.envs.geometry` build ``[*B, K, M]`` tensors, which
+The dense functions of :mod:`swarm_rl.core.geometry` build ``[*B, K, M]`` tensors, which
 costs ``K^2`` memory and time. Here the visible pairs come from a uniform grid of cells of
 side ``radius`` (a cell list): every point is filed under its cell (one sort), and every
 origin compares itself only with the points of its own and the 8 surrounding cells, so a
@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from swarm_rl.envs.geometry import edge_bins_and_counts, pairwise_offsets, pairwise_squared_distances
+from swarm_rl.core.geometry import edge_bins_and_counts, pairwise_offsets, pairwise_squared_distances
 
 CANDIDATE_CHUNK = 1 << 24  # candidate pairs examined at once (bounds the cell list's memory)
 ALL_PAIRS_BELOW = 1 << 18  # fewer pairs (B K M) than this: test them all, faster than a cell list
@@ -199,7 +199,7 @@ def neighbour_view(
     groups: torch.Tensor | None = None,
     num_groups: int = 1,
 ) -> NeighbourView:
-    """:func:`~swarm_rl.envs.geometry.visible_bins` in the sparse layout.
+    """:func:`~swarm_rl.core.geometry.visible_bins` in the sparse layout.
 
     ``pairs``: the visible pairs if already known (``radius_pairs(..., radius=d_lim)``).
 
