@@ -20,9 +20,9 @@ PARAMS = {"d_lim": 1.0, "dt": 0.1, "kp": 4.0, "kd": 3.0, "u_max": 3.0}
 class RandomPolicy(TensorDictModuleBase):
     """Uniform random actions, with logits (all equal but one favourite per agent)."""
 
-    def __init__(self, num_bins: int, seed: int, logits: bool = True):
+    def __init__(self, num_bins: int, seed: int):
         super().__init__()
-        self.num_bins, self.logits = num_bins, logits
+        self.num_bins = num_bins
         self.generator = torch.Generator().manual_seed(seed)
         self.in_keys, self.out_keys = [keys.POSITIONS], [keys.ACTION, keys.LOGITS]
 
@@ -30,8 +30,7 @@ class RandomPolicy(TensorDictModuleBase):
         shape = td.get(keys.POSITIONS).shape[:-1]
         action = torch.randint(self.num_bins, shape, generator=self.generator)
         td.set(keys.ACTION, action)
-        if self.logits:
-            td.set(keys.LOGITS, torch.nn.functional.one_hot(action, self.num_bins).float() * 3.0)
+        td.set(keys.LOGITS, torch.nn.functional.one_hot(action, self.num_bins).float() * 3.0)
         return td
 
 

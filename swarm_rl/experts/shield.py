@@ -137,7 +137,6 @@ class ConnectivityShield(TensorDictModuleBase):
         self.graph_key = graph
         self.in_keys = list(dict.fromkeys([*policy.in_keys, keys.POSITIONS, keys.VELOCITIES, graph]))
         self.out_keys = list(dict.fromkeys([*policy.out_keys, keys.ACTION]))
-        self.name = f"shield:{getattr(policy, 'name', type(policy).__name__)}"
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         tensordict = self.policy(tensordict)

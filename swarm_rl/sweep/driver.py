@@ -15,9 +15,10 @@ BACKENDS = ("local", "ray")
 def execute(runs: list[Run], *, backend: str, jobs: int | None, address: str | None, retries: int):
     """The backend's ``(run, marker, error)`` iterator over ``runs``."""
     if backend == "local":
-        from swarm_rl.sweep.local import all_cores, run_local
+        from swarm_rl.parallel import available_cpus
+        from swarm_rl.sweep.local import run_local
 
-        return run_local(runs, jobs=jobs or all_cores())
+        return run_local(runs, jobs=jobs or available_cpus())
     from swarm_rl.sweep.ray_backend import run_ray
 
     return run_ray(runs, address=address, retries=retries)

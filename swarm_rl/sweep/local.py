@@ -3,17 +3,11 @@
 from __future__ import annotations
 
 import multiprocessing
-import os
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
 from swarm_rl.sweep.run import train_run
 from swarm_rl.sweep.spec import Run
-
-
-def all_cores() -> int:
-    """The cores this process may run on (``--jobs``' default)."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 def one_line(error: BaseException) -> str:
