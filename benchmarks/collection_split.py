@@ -20,7 +20,7 @@ numerics.pin()
 import torch  # noqa: E402
 from tensordict.nn import TensorDictSequential  # noqa: E402
 
-from swarm_rl.envs import make_env  # noqa: E402
+from swarm_rl.tasks import make_env  # noqa: E402
 from swarm_rl.modules.mixture import ExpertMixture  # noqa: E402
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor  # noqa: E402
 from swarm_rl.trainers.collect import make_collection  # noqa: E402

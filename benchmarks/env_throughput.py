@@ -32,7 +32,7 @@ def _measure(task: str, k: int, b: int, labels: bool, layout: str, seconds: floa
 
     torch.set_num_threads(1)
     from swarm_rl import keys
-    from swarm_rl.envs import make_env
+    from swarm_rl.tasks import make_env
 
     cuda = device.startswith("cuda")
     sync = torch.cuda.synchronize if cuda else (lambda: None)

@@ -23,7 +23,7 @@ from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from swarm_rl import keys, numerics
-from swarm_rl.envs import make_env
+from swarm_rl.tasks import make_env
 from swarm_rl.evaluation.policies import load_learned_policy
 from swarm_rl.modules.policy import make_primer
 

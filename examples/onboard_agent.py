@@ -168,7 +168,7 @@ def simulate(program: str, *, agents: int, seed: int, checkpoint: str | None = N
     from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
     from swarm_rl import keys
-    from swarm_rl.envs import make_env
+    from swarm_rl.tasks import make_env
     from swarm_rl.evaluation.policies import load_learned_policy
 
     robots = [OnboardAgent(program) for _ in range(agents)]

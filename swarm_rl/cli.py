@@ -1,4 +1,4 @@
-"""Command line: ``swarm-rl train``, ``sweep``, ``evaluate``, ``render``, ``export`` and ``reproduce``."""
+"""Command line: ``swarm-rl tasks``, ``train``, ``sweep``, ``evaluate``, ``render``, ``export`` and ``reproduce``."""
 
 from __future__ import annotations
 
@@ -9,9 +9,6 @@ from pathlib import Path
 import torch
 
 from swarm_rl import numerics
-
-DEFAULT_POLICIES = {"rendezvous": "centralized,circumcenter,averaging", "particle_assignment": "centralized"}
-DEFAULT_AGENTS = {"rendezvous": "10,20,50,100", "particle_assignment": "2,5,10,20"}
 
 
 def _int_list(text: str) -> list[int]:
@@ -44,15 +41,25 @@ def _worker_count(value: int | str) -> int:
 
 def env_options(task: str, pairs: list[str]) -> dict:
     """``["eps=0.5", "horizon=300"]`` -> keyword arguments of the task's environment."""
-    from swarm_rl.envs import option_names
     from swarm_rl.options import parse_pairs
+    from swarm_rl.tasks import option_names
 
     allowed = option_names(task) - {"num_agents", "batch_size", "seed", "expert_labels", "device"}
     return parse_pairs(pairs, allowed=allowed, flag="--env", what=f"--env option for {task}")
 
 
+def _task(name: str) -> str:
+    from swarm_rl.tasks import get_task
+
+    try:
+        return get_task(name).name
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
 def _common(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--task", choices=["rendezvous", "particle_assignment"], default="rendezvous")
+    parser.add_argument("--task", type=_task, default="rendezvous",
+                        help="a registered task (swarm-rl tasks lists them; default rendezvous)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the initial states")
     parser.add_argument("--env", action="append", default=[], metavar="NAME=VALUE",
                         help="environment parameter, e.g. --env horizon=300 (repeatable)")
@@ -62,6 +69,9 @@ def _common(parser: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="swarm-rl", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
+
+    ta = sub.add_parser("tasks", help="list the registered tasks, one name per line")
+    ta.add_argument("--long", action="store_true", help="also each task's policies, sizes and summary")
 
     tr = sub.add_parser("train", help="imitate the centralized expert (DAgger, truncated BPTT), "
                         "or fine-tune with PPO (stage=finetune init=<checkpoint>|none)")
@@ -89,10 +99,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("evaluate", help="compare policies across swarm sizes")
     _common(ev)
-    ev.add_argument("--policies", help="comma-separated policy names "
-                    "(default: all of the task's: rendezvous centralized,circumcenter,averaging)")
+    ev.add_argument("--policies", help="comma-separated policy names or checkpoint files "
+                    "(default: the task's control laws, e.g. rendezvous centralized,circumcenter,averaging)")
     ev.add_argument("--agents", type=_int_list, help="comma-separated K values "
-                    "(default 10,20,50,100; particle assignment 2,5,10,20)")
+                    "(default: the task's, e.g. 10,20,50,100; particle assignment 2,5,10,20)")
     ev.add_argument("--trials", type=int, default=25, help="episodes per policy and K")
     ev.add_argument("--out", type=Path, default=Path("outputs/evaluate"), help="output folder")
     ev.add_argument("--stochastic", action="store_true",
@@ -149,6 +159,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _tasks(args) -> None:
+    from swarm_rl.tasks import get_task, task_names
+
+    for name in task_names():
+        if not args.long:
+            print(name)
+            continue
+        task = get_task(name)
+        sizes = ",".join(map(str, task.agents))
+        print(f"{name}\t{task.time_name}\tpolicies {','.join(task.policies)}\tK {sizes}\t{task.summary}")
+
+
 def _train(args) -> None:
     from swarm_rl.trainers import train
     from swarm_rl.trainers.config import load_config
@@ -184,8 +206,11 @@ def _evaluate(args) -> None:
 
     device = check_device(args.device, field="--device")
     faults = Faults.parse(args.fault) if args.fault else None
-    policies = [p for p in (args.policies or DEFAULT_POLICIES[args.task]).split(",") if p]
-    agents = args.agents or _int_list(DEFAULT_AGENTS[args.task])
+    from swarm_rl.tasks import get_task
+
+    task = get_task(args.task)
+    policies = [p for p in args.policies.split(",") if p] if args.policies else list(task.policies)
+    agents = args.agents or list(task.agents)
     rows = evaluate(task=args.task, policies=policies, agents=agents, trials=args.trials,
                     seed=args.seed, env_kwargs=env_options(args.task, args.env),
                     deterministic=not args.stochastic, faults=faults, hold_steps=args.hold_steps,
@@ -196,7 +221,7 @@ def _evaluate(args) -> None:
 
 
 def _render(args) -> None:
-    from swarm_rl.envs import make_env
+    from swarm_rl.tasks import make_env
     from swarm_rl.evaluation import run_episodes
     from swarm_rl.evaluation.render import save_animation, save_frames
     from swarm_rl.evaluation.policies import resolve_policy
@@ -244,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     torch.set_num_threads(getattr(args, "threads", 1))
     try:
-        commands = {"train": _train, "sweep": _sweep, "evaluate": _evaluate, "render": _render, "export": _export,
+        commands = {"tasks": _tasks, "train": _train, "sweep": _sweep, "evaluate": _evaluate, "render": _render, "export": _export,
                     "reproduce": _reproduce}
         commands[args.command](args)
     except ValueError as error:

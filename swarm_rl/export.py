@@ -23,17 +23,13 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from swarm_rl.envs import make_env
+from swarm_rl.core.records import BinGeometry
+from swarm_rl.tasks import get_task, make_env
 from swarm_rl.modules.policy import DistributedPolicyNet
 from swarm_rl.io import checkpoint as ckpt
 
 FORMAT = "swarm-rl-agent/1"
 SUFFIXES = {"export": ".pt2", "torchscript": ".pt", "onnx": ".onnx"}
-OBSERVATION_BLOCKS = {
-    "rendezvous": ["agents"],
-    "particle_assignment": ["agents", "covered_targets", "uncovered_targets"],
-}
-
 
 class AgentNet(nn.Module):
     """One agent's step of a :class:`DistributedPolicyNet`, with probabilities out.
@@ -74,16 +70,17 @@ def program_format(out: str | Path, format: str | None) -> str:
 
 def agent_metadata(payload: dict, net: DistributedPolicyNet, *, format: str, program: Path, source: Path) -> dict:
     """Everything besides the program that one robot needs (JSON-serialisable)."""
-    geometry = {k: payload["env_params"][k] for k in ("d_lim", "r_in", "num_sectors")}
+    task = get_task(payload["task"])
+    geometry = BinGeometry.from_mapping(payload["env_params"], source=f"{source}: env_params").as_dict()
     params = dict((payload.get("config") or {}).get("env", {}).get("params", {}))
-    env = make_env(payload["task"], num_agents=2, batch_size=[1], seed=0, expert_labels=False,
+    env = make_env(task.name, num_agents=max(2, task.env.min_agents), batch_size=[1], seed=0, expert_labels=False,
                    **{**params, **geometry})
     meta = {
         "format": FORMAT,
         "program": {"file": program.name, "format": format},
         "task": payload["task"],
         "obs_dim": net.obs_dim,
-        "observation_blocks": OBSERVATION_BLOCKS[payload["task"]],
+        "observation_blocks": list(task.observation_blocks),
         "num_bins": net.num_bins,
         "comm_size": net.comm_size,
         "aggregate": net.aggregate,
@@ -91,7 +88,8 @@ def agent_metadata(payload: dict, net: DistributedPolicyNet, *, format: str, pro
         "self_messages": net.self_messages,
         **geometry,
         "action_centres": env.action_centres.tolist(),
-        "eps": env.eps,
+        "gains": env.gains.as_dict(),
+        "eps": getattr(env, "eps", None),
         "source": {"checkpoint": source.name, "sha256": hashlib.sha256(source.read_bytes()).hexdigest(),
                    "iteration": payload.get("iteration")},
         "versions": ckpt.library_versions(),

@@ -29,12 +29,15 @@ STATE = "state"
 POSITIONS = (STATE, "positions")  # [*B, K, 2]
 VELOCITIES = (STATE, "velocities")  # [*B, K, 2]
 TARGETS = (STATE, "targets")  # [*B, K, 2] (particle assignment only)
+GOAL = (STATE, "goal")  # [*B, 2] the goal point (guided navigation only)
+INFORMED = (STATE, "informed")  # [*B, K] bool, the agents that know the goal (guided navigation only)
 EXPERT_PRICES = "expert_prices"  # [*B, K] target prices of the expert's assignment (its warm start)
 
 # Episode bookkeeping and metrics.
 STEP_COUNT = "step_count"  # [*B, 1] steps taken since the last reset
 DIAMETER = "diameter"  # [*B, 1] largest pairwise distance (rendezvous)
 NUM_COVERED = "num_covered"  # [*B, 1] targets with an agent within eps (assignment)
+NUM_ARRIVED = "num_arrived"  # [*B, 1] agents within eps of the goal (guided navigation)
 GOAL_STEPS = "goal_steps"  # [*B, 1] consecutive states in which the goal held (env goal_hold > 0)
 
 DONE = "done"

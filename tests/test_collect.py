@@ -6,7 +6,7 @@ from torchrl.envs import Compose, InitTracker, TransformedEnv
 
 from swarm_rl import keys
 from swarm_rl.cli import main as cli
-from swarm_rl.envs import make_env
+from swarm_rl.tasks import make_env
 from swarm_rl.modules.mixture import ExpertMixture
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor, make_primer
 from swarm_rl.io import checkpoint as ckpt

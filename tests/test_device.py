@@ -17,7 +17,8 @@ from torchrl.envs import Compose, InitTracker, TransformedEnv
 from swarm_rl import keys
 from swarm_rl.cli import main as cli
 from swarm_rl.devices import PACKAGE_DIR, check_device, strict_device
-from swarm_rl.envs import RendezvousEnv, make_env
+from swarm_rl.envs import RendezvousEnv
+from swarm_rl.tasks import make_env, task_names
 from swarm_rl.core.geometry import visible_bins
 from swarm_rl.evaluation import evaluate
 from swarm_rl.modules import MessageChannel, route, unroll
@@ -28,7 +29,7 @@ from swarm_rl.trainers.config import load_config
 from swarm_rl.transforms import ExpertLabels, Faults, NeighbourGraph
 
 pytestmark = pytest.mark.device
-TASKS = ["rendezvous", "particle_assignment"]
+TASKS = task_names()  # every registered task
 TINY = ["env.num_agents=4", "env.num_envs=3", "collector.steps_per_batch=6", "loss.segment_length=3",
         "model.hidden=[16]", "comm_size=3", "eval.interval=0", "eval.final_agents=[4]", "eval.final_trials=2",
         "eval.baselines=[centralized]", "logger.backend=none"]

@@ -10,7 +10,7 @@ from swarm_rl import keys
 from swarm_rl.cli import main
 from swarm_rl.envs import RendezvousEnv
 from swarm_rl.evaluation import COLUMNS, evaluate, format_table, summarize, write_results
-from swarm_rl.experts import make_policy
+from swarm_rl.tasks import make_policy
 
 
 def test_failures_count_against_convergence_and_are_excluded_from_time():

@@ -20,7 +20,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from swarm_rl import keys
-from swarm_rl.envs import make_env
+from swarm_rl.tasks import make_env
 from swarm_rl.core.geometry import relative_positions, safe_norm
 from swarm_rl.core.assignment import bottleneck_assignment
 from swarm_rl.core.assignment_warm import warm_bottleneck_assignment

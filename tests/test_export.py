@@ -11,7 +11,7 @@ from tensordict import TensorDict
 from swarm_rl import keys
 from swarm_rl.cli import main
 from swarm_rl.core import geometry
-from swarm_rl.envs import make_env
+from swarm_rl.tasks import make_env
 from swarm_rl.export import FORMAT, export_agent, metadata_path
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor
 from swarm_rl.io.checkpoint import build_net, load, policy_payload, save_atomic

@@ -6,10 +6,10 @@ from torchrl.envs import Compose, TransformedEnv
 from torchrl.envs.utils import step_mdp
 
 from swarm_rl import keys
+from swarm_rl.core.records import BinGeometry
 from swarm_rl.cli import main
-from swarm_rl.envs import make_env
+from swarm_rl.tasks import make_env, make_policy
 from swarm_rl.evaluation.policies import load_learned_policy
-from swarm_rl.experts import make_policy
 from swarm_rl.modules import MessageChannel, route
 from swarm_rl.transforms import AgentFailure, Faults, NeighbourGraph
 
@@ -79,7 +79,7 @@ def test_message_noise_has_the_configured_standard_deviation():
 
 def test_observation_noise_has_the_configured_standard_deviation():
     positions = torch.randn(200, 20, 2)
-    out = NeighbourGraph(noise=0.1, d_lim=1.0, seed=5).graph(positions)
+    out = NeighbourGraph(noise=0.1, geometry=BinGeometry(d_lim=1.0), seed=5).graph(positions)
     exact = positions.unsqueeze(-3) - positions.unsqueeze(-2)
     delta = out[keys.RELATIVE_POSITIONS] - exact
     assert abs(delta.std().item() - 0.1) < 0.002

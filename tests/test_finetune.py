@@ -129,7 +129,7 @@ def test_ppo_gradient_reaches_the_message_outflow_through_the_unroll():
                           reset_at_each_iter=True, auto_register_policy_transforms=False)
     batch = next(iter(collector))
     collector.shutdown()
-    critic = make_critic(CentralizedCritic(num_agents=k, with_targets=False, hidden=[8]))
+    critic = make_critic(CentralizedCritic(inputs={"positions": (k, 2), "velocities": (k, 2)}, hidden=[8]))
     loss_fn = FinetuneLoss(net=net, critic=critic, reference=None, clip_epsilon=0.2, entropy_coef=0.0,
                            critic_coef=1.0, kl_coef=0.0, gamma=0.99, lmbda=0.95)
     loss_fn.advantages(batch)

@@ -6,7 +6,7 @@ import torch
 from swarm_rl.envs import RendezvousEnv
 from swarm_rl.evaluation import run_episodes
 from swarm_rl.evaluation.hold import hold_outcome, summarize_hold
-from swarm_rl.experts import make_policy
+from swarm_rl.tasks import make_policy
 
 T, HOLD = 16, 5  # recorded states (step 0 = reset), window length
 

@@ -19,7 +19,7 @@ from swarm_rl.experts.laws import (
     circumcenter_law,
     rendezvous_expert,
 )
-from swarm_rl.experts.policies import make_policy
+from swarm_rl.tasks import make_policy
 
 D_LIM = 1.0
 CENTRES = action_centres(r_in=0.2, d_lim=D_LIM, num_sectors=8)  # [9, 2], ring radius 0.6

@@ -60,7 +60,7 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
 
 def test_the_import_graph_has_no_cycle():
     graph = import_graph()
-    assert {"core", "envs", "experts", "modules", "io", "trainers", "evaluation"} <= set(graph) | {"core"}
+    assert {"core", "envs", "experts", "modules", "io", "tasks", "trainers", "evaluation"} <= set(graph) | {"core"}
     cycle = find_cycle(graph)
     assert cycle is None, "import cycle between swarm_rl parts: " + " -> ".join(cycle)
 
@@ -69,6 +69,9 @@ def test_the_layers_sit_where_they_should():
     graph = import_graph()
     assert not graph.get("core"), f"swarm_rl.core imports {sorted(graph['core'])}: it must import nothing of swarm_rl"
     assert graph["experts"] <= {"core", "keys"}
+    assert graph["tasks"] <= {"core", "envs", "experts", "keys"}, "the task records sit on envs and experts"
+    for low in ("envs", "experts", "modules", "core", "io"):
+        assert "tasks" not in graph.get(low, set()), f"{low} imports the task registry, which sits above it"
     for low in ("envs", "experts", "modules", "core", "io"):
         assert not graph.get(low, set()) & {"trainers", "evaluation", "reproduce", "cli", "sweep"}, low
     assert "io" in graph["evaluation"] and "trainers" not in graph["evaluation"]

@@ -5,7 +5,7 @@ import torch
 from torchrl.envs.utils import check_env_specs
 
 from swarm_rl import keys
-from swarm_rl.envs import make_env
+from swarm_rl.tasks import make_env, task_names
 from swarm_rl.envs._base import AUTO_SPARSE_FROM
 from swarm_rl.core.dynamics import repulsion
 from swarm_rl.core.geometry import action_centres, is_connected, pairwise_squared_distances, visibility, visible_bins
@@ -232,7 +232,7 @@ def test_sparse_repulsion_equals_the_dense_one():
 
 
 # ----- environments -------------------------------------------------------------------
-TASKS = ["rendezvous", "particle_assignment"]
+TASKS = task_names()  # every registered task
 
 
 @pytest.mark.parametrize("task", TASKS)

@@ -9,7 +9,7 @@ import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from swarm_rl import keys
-from swarm_rl.envs import make_env
+from swarm_rl.tasks import make_env, task_names
 
 pytest.importorskip("pettingzoo")
 from pettingzoo.test import parallel_api_test, parallel_seed_test  # noqa: E402
@@ -24,7 +24,7 @@ from swarm_rl.interop.spaces import agent_space, per_agent  # noqa: E402
 from examples_loader import load_example  # tests/examples_loader.py
 
 ROOT = Path(__file__).resolve().parents[1]
-TASKS = ["rendezvous", "particle_assignment"]
+TASKS = task_names()  # every registered task
 K = 5
 
 
@@ -128,8 +128,9 @@ def test_state_is_the_flattened_global_state(task):
     env = parallel_env(task=task, num_agents=K)
     env.reset(seed=1)
     td = make_env(task, num_agents=K, batch_size=[1], seed=1, expert_labels=False).reset()
-    parts = [keys.POSITIONS, keys.VELOCITIES] + ([keys.TARGETS] if task == "particle_assignment" else [])
-    expected = torch.cat([td.get(key)[0].reshape(-1) for key in parts]).numpy()  # [K * 2 * len(parts)]
+    parts = [(keys.STATE, name) for name in td[keys.STATE].keys()]  # positions, velocities, then the task's
+    assert parts[:2] == [keys.POSITIONS, keys.VELOCITIES]
+    expected = torch.cat([td.get(key)[0].reshape(-1).float() for key in parts]).numpy()
     state = env.state()
     assert env.state_space.contains(state)
     np.testing.assert_array_equal(state, expected)

@@ -25,7 +25,8 @@ from swarm_rl.reproduce.training import COMM_SWEEP, member_path, member_sweep
 from swarm_rl.sweep import expand, load_sweep, parse_sweep, run_sweep
 from swarm_rl.sweep.run import state
 from swarm_rl.io import checkpoint as ckpt
-from swarm_rl.trainers.config import CONFIG_DIR, load_config
+from swarm_rl.tasks.base import CONFIG_DIR
+from swarm_rl.trainers.config import load_config
 from swarm_rl.trainers.dagger import train
 
 TINY = [

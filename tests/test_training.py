@@ -8,7 +8,7 @@ from swarm_rl.cli import main as cli
 from swarm_rl.envs import ParticleAssignmentEnv, RendezvousEnv
 from swarm_rl.evaluation.policies import load_learned_policy
 from swarm_rl.io import checkpoint as ckpt
-from swarm_rl.trainers import dagger
+from swarm_rl.trainers import run as run_module
 from swarm_rl.trainers.config import load_config, training_starts
 from swarm_rl.trainers.dagger import train
 
@@ -121,7 +121,7 @@ def test_disc_configs_pass_no_start_and_others_pass_theirs():
 
 @pytest.mark.parametrize(("overrides", "rule"), [
     (["env.start=hexagon"], "dumbbell"),
-    (["task=particle_assignment", "env.start=ring"], "unless task=rendezvous"),
+    (["task=particle_assignment", "env.start=ring"], "the particle_assignment task has no start families"),
 ])
 def test_bad_start_config_names_the_field_and_the_rule(overrides, rule):
     with pytest.raises(ValueError, match="env.start") as error:
@@ -130,13 +130,13 @@ def test_bad_start_config_names_the_field_and_the_rule(overrides, rule):
 
 
 def test_training_config_with_a_ring_start_builds_the_env_with_that_family(tmp_path, monkeypatch):
-    built, make_env = [], dagger.make_env
+    built, make_env = [], run_module.make_env
 
     def recording_make_env(task, **kwargs):
         built.append(make_env(task, **kwargs))
         return built[-1]
 
-    monkeypatch.setattr(dagger, "make_env", recording_make_env)
+    monkeypatch.setattr(run_module, "make_env", recording_make_env)
     train(_config(tmp_path, "train.iterations=1", "env.patch_of=0", "env.start=ring"), progress=False)
     assert [env.start for env in built] == ["ring"]
     env = built[0]

@@ -10,7 +10,8 @@ from torchrl.envs import Compose, EnvBase, ParallelEnv, SerialEnv, StepCounter, 
 from torchrl.envs.utils import check_env_specs
 
 from swarm_rl import keys
-from swarm_rl.envs import make_env
+from swarm_rl.core.records import BinGeometry
+from swarm_rl.tasks import make_env
 from swarm_rl.transforms import AgentFailure, ExpertLabels, NeighbourGraph
 
 B, K = 3, 5
@@ -18,7 +19,7 @@ B, K = 3, 5
 TRANSFORMS = {
     "graph": lambda: NeighbourGraph(),
     "graph_noisy": lambda: NeighbourGraph(noise=0.05, seed=1),
-    "graph_reduced": lambda: NeighbourGraph(d_lim=0.6),
+    "graph_reduced": lambda: NeighbourGraph(geometry=BinGeometry(d_lim=0.6)),
     "labels": lambda: ExpertLabels(task="rendezvous"),
     "failure": lambda: AgentFailure(fraction=0.4, at_step=2, seed=3),
 }
@@ -117,7 +118,7 @@ def test_neighbour_graph_and_labels_equal_what_the_env_emits(task):
 def test_reduced_visibility_only_drops_far_neighbours():
     env = make_env("rendezvous", num_agents=K, batch_size=[B], seed=2)
     td = env.reset()
-    near = NeighbourGraph(d_lim=0.5).graph(td[keys.POSITIONS])
+    near = NeighbourGraph(geometry=BinGeometry(d_lim=0.5)).graph(td[keys.POSITIONS])
     distance = torch.cdist(td[keys.POSITIONS], td[keys.POSITIONS])
     assert torch.equal(near[keys.ADJACENCY], td[keys.ADJACENCY] & (distance <= 0.5))
     kept = near[keys.ADJACENCY]
@@ -182,7 +183,7 @@ def test_agent_failure_holds_failed_agents_of_another_env():
 
 def test_transform_arguments_are_validated_naming_the_field():
     with pytest.raises(ValueError, match="r_in"):
-        NeighbourGraph(d_lim=0.1, r_in=0.2)
+        NeighbourGraph(geometry=BinGeometry(d_lim=0.1, r_in=0.2))
     with pytest.raises(ValueError, match="noise"):
         NeighbourGraph(noise=-1.0)
     with pytest.raises(ValueError, match="task"):

@@ -26,7 +26,8 @@ from torchrl.envs import EnvBase
 from swarm_rl import keys
 from swarm_rl.envs import checks, rewards
 from swarm_rl.core.dynamics import clip_norm, double_integrator, pd_control
-from swarm_rl.core.geometry import action_centres, is_connected, num_bins
+from swarm_rl.core.geometry import is_connected
+from swarm_rl.core.records import BinGeometry, Gains
 from swarm_rl.core.neighbours import is_connected_lists, widen_lists
 
 NEIGHBOUR_LAYOUTS = ("dense", "sparse", "auto")
@@ -42,9 +43,11 @@ class SwarmEnv(EnvBase):
         d_lim: visibility radius.
         r_in: radius of the inner bin (the "hold" action), in ``(0, d_lim)``.
         num_sectors: ring sectors; ``P = 1 + num_sectors`` bins and actions.
+            The three are kept as one record, :attr:`geometry` (:class:`~swarm_rl.core.records.BinGeometry`).
         dt: integration step.
         kp, kd: PD gains of the waypoint controller.
-        u_max: force limit (norm of the control).
+        u_max: force limit (norm of the control). ``dt``, ``kp``, ``kd``, ``u_max`` are kept
+            as :attr:`gains` (:class:`~swarm_rl.core.records.Gains`).
         disc_radius: initial swarm radius at ``K = 10``; it grows as ``sqrt(K / 10)`` so the
             density is the same for every ``K``.
         horizon: steps after which an episode is truncated.
@@ -99,11 +102,8 @@ class SwarmEnv(EnvBase):
     ):
         if not isinstance(num_agents, int) or num_agents < self.min_agents:
             raise ValueError(f"num_agents must be an integer >= {self.min_agents}, got {num_agents!r}")
-        self.d_lim = checks.positive("d_lim", d_lim)
-        if not (isinstance(r_in, (int, float)) and 0 < r_in < d_lim):
-            raise ValueError(f"r_in must lie in (0, d_lim) = (0, {d_lim}), got {r_in!r}")
-        if not isinstance(num_sectors, int) or num_sectors < 1:
-            raise ValueError(f"num_sectors must be an integer >= 1, got {num_sectors!r}")
+        self.geometry = BinGeometry(d_lim=d_lim, r_in=r_in, num_sectors=num_sectors)
+        self.gains = Gains(kp=kp, kd=kd, u_max=u_max, dt=dt)
         if not isinstance(horizon, int) or horizon < 1:
             raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}")
         if not isinstance(max_resample, int) or max_resample < 1:
@@ -117,19 +117,11 @@ class SwarmEnv(EnvBase):
         self.step_penalty = checks.non_negative("step_penalty", step_penalty)
         super().__init__(device=device or "cpu", batch_size=checks.batch_size(batch_size))
         self.num_agents = num_agents
-        self.r_in = float(r_in)
-        self.num_sectors = num_sectors
-        self.num_bins = num_bins(num_sectors)
-        self.dt = checks.positive("dt", dt)
-        self.kp, self.kd = checks.positive("kp", kp), checks.positive("kd", kd)
-        self.u_max = checks.positive("u_max", u_max)
         self.disc_radius = checks.positive("disc_radius", disc_radius)
         self.horizon = horizon
         self.expert_labels = bool(expert_labels)
         self.max_resample = max_resample
-        self.action_centres = action_centres(
-            r_in=self.r_in, d_lim=self.d_lim, num_sectors=num_sectors, device=self.device
-        )
+        self.action_centres = self.geometry.action_centres(self.device)
         self._make_specs()
         self._physics: TensorDict | None = None
         self._last: TensorDict | None = None  # the last output, reused by partial resets
@@ -138,6 +130,16 @@ class SwarmEnv(EnvBase):
         if seed is None:
             seed = int(torch.empty((), dtype=torch.int64, device="cpu").random_().item())
         self.set_seed(seed)
+
+    # ----- the records, field by field (read-only) -----------------------------------
+    d_lim = property(lambda self: self.geometry.d_lim, doc="visibility radius (:attr:`geometry`)")
+    r_in = property(lambda self: self.geometry.r_in, doc="inner-bin radius (:attr:`geometry`)")
+    num_sectors = property(lambda self: self.geometry.num_sectors, doc="ring sectors (:attr:`geometry`)")
+    num_bins = property(lambda self: self.geometry.num_bins, doc="``P``, bins and actions (:attr:`geometry`)")
+    kp = property(lambda self: self.gains.kp, doc="PD gain on the waypoint (:attr:`gains`)")
+    kd = property(lambda self: self.gains.kd, doc="PD gain on the velocity (:attr:`gains`)")
+    u_max = property(lambda self: self.gains.u_max, doc="force limit (:attr:`gains`)")
+    dt = property(lambda self: self.gains.dt, doc="integration step (:attr:`gains`)")
 
     # ----- task hooks --------------------------------------------------------------
     @property
@@ -150,7 +152,13 @@ class SwarmEnv(EnvBase):
         return self.disc_radius * math.sqrt(num_agents / 10)
 
     def _state_keys(self) -> tuple[str, ...]:
-        return ("positions", "velocities")
+        return tuple(self._state_specs())
+
+    def _state_specs(self) -> dict:
+        """Unbatched specs, by name, of the physics state emitted under ``"state"``: by default
+        ``[K, 2]`` floats for each of ``positions``, ``velocities`` (a task adds its own)."""
+        k = self.num_agents
+        return {name: Unbounded(shape=(k, 2), dtype=torch.float32) for name in ("positions", "velocities")}
 
     def _sample_states(self, n: int) -> TensorDict:
         raise NotImplementedError
@@ -169,10 +177,12 @@ class SwarmEnv(EnvBase):
     def _expert(self, state: TensorDict, failed: torch.Tensor | None = None) -> torch.Tensor:
         raise NotImplementedError
 
-    def _expert_entries(self, state: TensorDict, failed: torch.Tensor | None, previous: TensorDict | None) -> dict:
+    def _expert_entries(self, state: TensorDict, failed: torch.Tensor | None, previous: TensorDict | None,
+                        graph: torch.Tensor) -> dict:
         """The expert's entries of the output by key: its label [n, K] and, for an expert
         that warm-starts from its last plan, that plan (read back from ``previous``, the
-        output the states were stepped from; ``None`` at a reset)."""
+        output the states were stepped from; ``None`` at a reset). ``graph``: the states'
+        adjacency [n, K, K] (sparse layout: neighbour lists [n, K, D])."""
         return {keys.EXPERT_ACTION: self._expert(state, failed)}
 
     def _expert_plan_specs(self) -> dict:
@@ -215,10 +225,9 @@ class SwarmEnv(EnvBase):
             agents["neighbour_bins"] = Categorical(p + 1, shape=(k, k), dtype=torch.int64)
         if self.expert_labels:
             agents["expert_action"] = Categorical(p, shape=(k,), dtype=torch.int64)
-        state = {name: Unbounded(shape=(k, 2), dtype=torch.float32) for name in self._state_keys()}
         observation = Composite(
             agents=Composite(agents, shape=(k,)),
-            state=Composite(state),
+            state=Composite(self._state_specs()),
             step_count=Unbounded(shape=(1,), dtype=torch.int64),
             **({keys.GOAL_STEPS: Unbounded(shape=(1,), dtype=torch.int64)} if self.goal_hold else {}),
             **self._extra_specs(),
@@ -260,20 +269,24 @@ class SwarmEnv(EnvBase):
 
     def _given_states(self, tensordict: TensorDictBase, rows: torch.Tensor) -> TensorDict:
         """States passed to ``reset(td, set_state=True)``, validated."""
-        k = self.num_agents
         out = {}
-        for name in self._state_keys():
-            key = (keys.STATE, name)
+        for name, spec in self._state_specs().items():
+            key, shape = (keys.STATE, name), (*self.batch_size, *spec.shape)
             value = tensordict.get(key, None)
             if value is None:
                 if name != "velocities":
                     raise ValueError(f"reset(set_state=True) needs {key!r} in the tensordict")
-                value = torch.zeros(*self.batch_size, k, 2, device=self.device)
-            value = torch.as_tensor(value, dtype=torch.float32, device=self.device)
-            if value.shape != (*self.batch_size, k, 2):
-                raise ValueError(f"{key!r} must have shape {[*self.batch_size, k, 2]}, got {list(value.shape)}")
-            if not torch.isfinite(value).all():
-                raise ValueError(f"{key!r} contains NaN or inf")
+                value = torch.zeros(shape, device=self.device)
+            value = torch.as_tensor(value, device=self.device)
+            if value.shape != shape:
+                raise ValueError(f"{key!r} must have shape {list(shape)}, got {list(value.shape)}")
+            if spec.dtype == torch.bool:
+                if value.dtype != torch.bool:
+                    raise ValueError(f"{key!r} must be a bool tensor, got dtype {value.dtype}")
+            else:
+                value = value.to(spec.dtype)
+                if not torch.isfinite(value).all():
+                    raise ValueError(f"{key!r} contains NaN or inf")
             out[name] = value[rows]
         return TensorDict(out, batch_size=[len(rows)], device=self.device)
 
@@ -399,6 +412,7 @@ class SwarmEnv(EnvBase):
             device=self.device,
         )
         if self.expert_labels:
-            for key, value in self._expert_entries(state, failed, previous).items():
+            graph = agents[graph[0]]
+            for key, value in self._expert_entries(state, failed, previous, graph).items():
                 out.set(key, value)
         return out

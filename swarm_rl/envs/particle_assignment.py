@@ -79,8 +79,8 @@ class ParticleAssignmentEnv(SwarmEnv):
         self.collision_radius = positive("collision_radius", collision_radius)
         super().__init__(num_agents=num_agents, **kwargs)
 
-    def _state_keys(self) -> tuple[str, ...]:
-        return ("positions", "velocities", "targets")
+    def _state_specs(self) -> dict:
+        return {**super()._state_specs(), "targets": Unbounded(shape=(self.num_agents, 2), dtype=torch.float32)}
 
     def _observation_dim(self) -> int:
         return 3 * self.num_bins
@@ -114,7 +114,7 @@ class ParticleAssignmentEnv(SwarmEnv):
     def _observe(self, state: TensorDict, failed: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         if self.sparse:
             return self._observe_sparse(state)
-        geometry = {"d_lim": self.d_lim, "r_in": self.r_in, "num_sectors": self.num_sectors}
+        geometry = self.geometry.as_dict()
         agents = visible_bins(state["positions"], **geometry)  # [B, K, K] graph, [B, K, P] counts
         sq_t = pairwise_squared_distances(state["positions"], state["targets"])  # [B, K, M]
         covered = (sq_t < self.eps * self.eps).any(-2)  # [B, M]
@@ -134,8 +134,8 @@ class ParticleAssignmentEnv(SwarmEnv):
         """:meth:`_observe` from cell lists: the agents' neighbour lists, and the agent-target
         pairs within ``max(d_lim, eps)`` for the cover test and the target counts."""
         positions, targets = state["positions"], state["targets"]
+        agents = neighbour_view(positions, **self.geometry.as_dict())
         geometry = {"r_in": self.r_in, "num_sectors": self.num_sectors}
-        agents = neighbour_view(positions, d_lim=self.d_lim, **geometry)
         near = radius_pairs(positions, targets, radius=max(self.d_lim, self.eps))
         n, k = positions.shape[0], self.num_agents
         covered = torch.zeros(n * k, dtype=torch.bool, device=positions.device)
@@ -167,7 +167,8 @@ class ParticleAssignmentEnv(SwarmEnv):
             collision_weight=self.collision_penalty, collision_radius=self.collision_radius,
         )
 
-    def _expert_entries(self, state: TensorDict, failed: torch.Tensor | None, previous: TensorDict | None) -> dict:
+    def _expert_entries(self, state: TensorDict, failed: torch.Tensor | None, previous: TensorDict | None,
+                        graph: torch.Tensor) -> dict:
         """The bottleneck expert's label, warm-started from the plan (assignment and target
         prices) in ``previous``; a reset starts cold (``-1`` is no plan)."""
         k = self.num_agents

@@ -11,7 +11,7 @@ from swarm_rl.envs.checks import non_negative
 from swarm_rl.core.geometry import visible_bins
 from swarm_rl.core.neighbours import diameter_sparse, neighbour_view
 from swarm_rl.envs.rewards import rendezvous_reward
-from swarm_rl.envs.starts import check_start, sample_patch, sample_start
+from swarm_rl.envs.starts import check_patch_of, check_start, sample_swarm
 from swarm_rl.experts.laws import rendezvous_expert
 
 
@@ -51,11 +51,9 @@ class RendezvousEnv(SwarmEnv):
                  start: str = "disc", patch_of: int = 0, **kwargs):
         if not (isinstance(eps, (int, float)) and eps > 0):
             raise ValueError(f"eps must be a positive number, got {eps!r}")
-        if not (isinstance(patch_of, int) and (patch_of == 0 or patch_of > num_agents)):
-            raise ValueError(f"patch_of must be 0 or an integer > num_agents ({num_agents}), got {patch_of!r}")
         self.eps = float(eps)
         self.start = check_start(start)
-        self.patch_of = patch_of
+        self.patch_of = check_patch_of(patch_of, num_agents)
         self.diameter_shaping = non_negative("diameter_shaping", diameter_shaping)
         super().__init__(num_agents=num_agents, **kwargs)
 
@@ -63,13 +61,9 @@ class RendezvousEnv(SwarmEnv):
         return {"diameter": Unbounded(shape=(1,), dtype=torch.float32)}
 
     def _sample_states(self, n: int) -> TensorDict:
-        k = self.num_agents
-        if self.patch_of:
-            pool = sample_start(self.start, (n, self.patch_of), self.disc_radius_for(self.patch_of),
-                                self.rng, self.rng.device)
-            positions = sample_patch(pool, k, self.d_lim, self.rng)
-        else:
-            positions = sample_start(self.start, (n, k), self.swarm_radius, self.rng, self.rng.device)
+        positions = sample_swarm(self.start, n, self.num_agents, patch_of=self.patch_of,
+                                 radius_for=self.disc_radius_for, d_lim=self.d_lim,
+                                 generator=self.rng, device=self.rng.device)
         return TensorDict(
             {"positions": positions, "velocities": torch.zeros_like(positions)},
             batch_size=[n],
@@ -83,7 +77,7 @@ class RendezvousEnv(SwarmEnv):
         if self.sparse:
             return self._observe_sparse(state, failed)
         view = visible_bins(
-            state["positions"], d_lim=self.d_lim, r_in=self.r_in, num_sectors=self.num_sectors
+            state["positions"], **self.geometry.as_dict()
         )
         sq = view.squared_distances  # [B, K, K]
         if failed is not None:  # the diameter of the agents still working
@@ -102,7 +96,7 @@ class RendezvousEnv(SwarmEnv):
         """:meth:`_observe` without ``K x K`` tensors: neighbour lists and the diameter of the
         agents on the rim (:func:`~swarm_rl.core.neighbours.diameter_sparse`)."""
         positions = state["positions"]
-        view = neighbour_view(positions, d_lim=self.d_lim, r_in=self.r_in, num_sectors=self.num_sectors)
+        view = neighbour_view(positions, **self.geometry.as_dict())
         diameter = diameter_sparse(positions, None if failed is None else ~failed)  # [B]
         return {
             "observation": view.counts,  # [B, K, P]

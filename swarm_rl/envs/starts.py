@@ -213,3 +213,21 @@ def sample_start(start: str, shape: Sequence[int], radius: float, generator: tor
     """``n`` swarms of ``K`` points of family ``start`` (or ``mixed``): shape (n, K) -> [n, K, 2]."""
     sampler = sample_mixed if check_start(start) == "mixed" else START_SAMPLERS[start]
     return sampler(tuple(shape), radius, generator, device)
+
+
+def check_patch_of(patch_of: int, num_agents: int) -> int:
+    """``patch_of`` if it is 0 or an integer above ``num_agents``; a ValueError otherwise."""
+    if not (isinstance(patch_of, int) and (patch_of == 0 or patch_of > num_agents)):
+        raise ValueError(f"patch_of must be 0 or an integer > num_agents ({num_agents}), got {patch_of!r}")
+    return patch_of
+
+
+def sample_swarm(start: str, n: int, k: int, *, patch_of: int, radius_for: Callable[[int], float], d_lim: float,
+                 generator: torch.Generator, device) -> torch.Tensor:
+    """``n`` starts of ``K`` agents of family ``start``: the whole ``K``-agent shape, or with
+    ``patch_of = M > K`` a connected patch of an ``M``-agent one (:func:`sample_patch`);
+    ``radius_for(K)`` is the disc radius of ``K`` agents at the starts' density. -> [n, K, 2]"""
+    if patch_of:
+        pool = sample_start(start, (n, patch_of), radius_for(patch_of), generator, device)
+        return sample_patch(pool, k, d_lim, generator)
+    return sample_start(start, (n, k), radius_for(k), generator, device)

@@ -36,7 +36,7 @@ class Episodes:
 
 
 def _frame(td: TensorDict) -> TensorDict:
-    return td.select(keys.STATE, keys.DIAMETER, keys.NUM_COVERED, keys.ADJACENCY, strict=False).clone()
+    return td.select(keys.STATE, keys.DIAMETER, keys.NUM_COVERED, keys.NUM_ARRIVED, keys.ADJACENCY, strict=False).clone()
 
 
 @torch.no_grad()

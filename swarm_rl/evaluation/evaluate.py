@@ -12,7 +12,7 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from swarm_rl.envs import make_env
+from swarm_rl.tasks import make_env
 from swarm_rl.evaluation.episodes import run_episodes
 from swarm_rl.evaluation.hold import Hold, hold_outcome, summarize_hold
 from swarm_rl.parallel import ordered_map

@@ -9,6 +9,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from swarm_rl.tasks import get_task  # noqa: E402
+
 
 def plot_results(rows: list[dict], path: str | Path) -> Path:
     """Mean time (successful trials, error bar = std) and convergence rate against K."""
@@ -23,7 +25,7 @@ def plot_results(rows: list[dict], path: str | Path) -> Path:
             ax_t.errorbar(k, [r["mean_time"] for r in cell], yerr=[r["std_time"] for r in cell],
                           marker="o", capsize=3, label=label)
             ax_cr.plot(k, [r["convergence_rate"] for r in cell], marker="o", label=label)
-    time_name = "t_RV" if tasks == ["rendezvous"] else "t_PA" if tasks == ["particle_assignment"] else "time"
+    time_name = get_task(tasks[0]).time_name if len(tasks) == 1 else "time"
     ax_t.set(xlabel="number of agents K", ylabel=f"{time_name} [steps] (successful trials)",
              xscale="log", title="completion time")
     ax_cr.set(xlabel="number of agents K", ylabel="convergence rate [%]", xscale="log",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from swarm_rl.experts import make_policy as make_law_policy
+from swarm_rl.tasks import make_policy as make_law_policy
 
 
 def load_learned_policy(path: str | Path, env, *, comm_size: int | None = None, channel=None):

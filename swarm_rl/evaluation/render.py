@@ -15,13 +15,12 @@ from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
 from matplotlib.collections import EllipseCollection  # noqa: E402
 
 from swarm_rl import keys  # noqa: E402
-from swarm_rl.core.geometry import farthest_pair  # noqa: E402
+from swarm_rl.tasks import get_task  # noqa: E402
 
 
-def _limits(frames) -> tuple[float, float, float, float]:
+def _limits(frames, landmarks=()) -> tuple[float, float, float, float]:
     pts = [f[keys.POSITIONS][0] for f in frames]
-    if keys.TARGETS in frames[0].keys(True):
-        pts.append(frames[0][keys.TARGETS][0])
+    pts += [frames[0][key][0].reshape(-1, 2) for key in landmarks if key in frames[0].keys(True)]
     allp = torch.cat(pts)
     lo, hi = allp.min(0).values - 1.1, allp.max(0).values + 1.1
     return lo[0].item(), hi[0].item(), lo[1].item(), hi[1].item()
@@ -35,19 +34,7 @@ def draw_frame(ax, frame, *, env, step: int | None = None) -> None:
         d, d, 0.0, units="xy", offsets=s, offset_transform=ax.transData,
         facecolors="none", edgecolors="tab:blue", alpha=0.15, linewidths=0.6,
     ))
-    if keys.TARGETS in frame.keys(True):
-        targets = frame[keys.TARGETS][0]
-        gap = (targets.unsqueeze(0) - frame[keys.POSITIONS][0].unsqueeze(1)).norm(dim=-1)
-        covered = (gap < env.eps).any(0).cpu().numpy()
-        t = targets.cpu().numpy()
-        ax.scatter(t[covered, 0], t[covered, 1], marker="D", s=30, c="tab:green", label="covered")
-        ax.scatter(t[~covered, 0], t[~covered, 1], marker="D", s=30, facecolors="none",
-                   edgecolors="tab:red", label="uncovered")
-        title = f"covered {int(covered.sum())}/{len(t)}"
-    else:
-        i, j = farthest_pair(frame[keys.POSITIONS][:1])[0].tolist()
-        ax.plot(s[[i, j], 0], s[[i, j], 1], color="tab:red", lw=1.2)
-        title = f"diameter {frame[keys.DIAMETER][0].item():.2f}"
+    title = get_task(env.task).overlay(ax, frame, env)
     ax.scatter(s[:, 0], s[:, 1], s=12, c="tab:blue", zorder=3)
     ax.set_aspect("equal")
     ax.set_title(title if step is None else f"t = {step}: {title}", fontsize=9)
@@ -57,7 +44,7 @@ def draw_frame(ax, frame, *, env, step: int | None = None) -> None:
 def frame_image(frame, *, env, step: int | None = None) -> np.ndarray:
     """env 0 of one frame as an RGB image [H, W, 3] uint8 (a PettingZoo ``render()``)."""
     fig, ax = plt.subplots(figsize=(4, 4), dpi=80)
-    x0, x1, y0, y1 = _limits([frame])
+    x0, x1, y0, y1 = _limits([frame], get_task(env.task).landmarks)
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
     draw_frame(ax, frame, env=env, step=step)
@@ -70,7 +57,7 @@ def frame_image(frame, *, env, step: int | None = None) -> np.ndarray:
 def save_animation(frames, path: str | Path, *, env, fps: int = 8) -> Path:
     """A GIF of env 0 over all recorded frames."""
     fig, ax = plt.subplots(figsize=(5, 5))
-    x0, x1, y0, y1 = _limits(frames)
+    x0, x1, y0, y1 = _limits(frames, get_task(env.task).landmarks)
 
     def update(i):
         ax.clear()
@@ -91,7 +78,7 @@ def save_frames(frames, steps: Sequence[int], path: str | Path, *, env) -> Path:
     steps = sorted({min(max(s, 0), len(frames) - 1) for s in steps})
     fig, axes = plt.subplots(1, len(steps), figsize=(3.2 * len(steps), 3.4), squeeze=False,
                              constrained_layout=True)
-    x0, x1, y0, y1 = _limits(frames)
+    x0, x1, y0, y1 = _limits(frames, get_task(env.task).landmarks)
     for ax, s in zip(axes[0], steps):
         ax.set_xlim(x0, x1)
         ax.set_ylim(y0, y1)

@@ -9,7 +9,7 @@ from swarm_rl.experts.laws import (
     rendezvous_expert,
     warm_assignment_expert,
 )
-from swarm_rl.experts.policies import POLICIES, LawPolicy, make_policy
+from swarm_rl.experts.policies import LawPolicy
 from swarm_rl.core.sec import smallest_enclosing_circle
 
 __all__ = [
@@ -22,6 +22,4 @@ __all__ = [
     "circumcenter_law",
     "averaging_law",
     "LawPolicy",
-    "POLICIES",
-    "make_policy",
 ]

@@ -1,4 +1,4 @@
-"""Control laws wrapped as TorchRL policies, and the registry of policies by name."""
+"""Control laws wrapped as TorchRL policies (the laws of each task: :mod:`swarm_rl.tasks`)."""
 
 from __future__ import annotations
 
@@ -9,12 +9,6 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from swarm_rl import keys
-from swarm_rl.experts.laws import (
-    assignment_expert,
-    averaging_law,
-    circumcenter_law,
-    rendezvous_expert,
-)
 
 
 class LawPolicy(TensorDictModuleBase):
@@ -52,30 +46,3 @@ class LawPolicy(TensorDictModuleBase):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, in_keys={self.in_keys})"
-
-
-_MEASURED = {"relative": keys.RELATIVE_POSITIONS}  # a noisy view replaces the exact offsets
-POLICIES: dict[str, dict[str, tuple[Callable, tuple, dict]]] = {
-    "rendezvous": {
-        "centralized": (rendezvous_expert, (keys.POSITIONS,), {"failed": keys.FAILED}),
-        "circumcenter": (circumcenter_law, (keys.POSITIONS, keys.ADJACENCY), _MEASURED),
-        "averaging": (averaging_law, (keys.POSITIONS, keys.ADJACENCY), _MEASURED),
-    },
-    "particle_assignment": {
-        "centralized": (assignment_expert, (keys.POSITIONS, keys.TARGETS), {}),
-    },
-}
-
-
-def make_policy(name: str, env) -> LawPolicy:
-    """The named policy for ``env``'s task (``env.task``), acting with its action centres;
-    on an env with the sparse layout (``env.sparse``) the laws read the neighbour lists."""
-    available = POLICIES[env.task]
-    if name not in available:
-        raise ValueError(
-            f"unknown policy {name!r} for task {env.task!r}; available: {', '.join(available)}"
-        )
-    law, in_keys, optional_keys = available[name]
-    if getattr(env, "sparse", False):  # the distributed laws read the neighbour lists instead
-        in_keys = tuple(keys.NEIGHBOURS if key == keys.ADJACENCY else key for key in in_keys)
-    return LawPolicy(law, in_keys, centres=env.action_centres, name=name, optional_keys=optional_keys)

@@ -125,7 +125,7 @@ class ConnectivityShield(TensorDictModuleBase):
     def __init__(self, policy, env):
         super().__init__()
         self.policy = policy
-        self.params = {"d_lim": env.d_lim, "dt": env.dt, "kp": env.kp, "kd": env.kd, "u_max": env.u_max}
+        self.params = {"d_lim": env.geometry.d_lim, **env.gains.as_dict()}
         self.register_buffer("centres", env.action_centres.clone())
         reach = env.kp * float(safe_norm(self.centres).max())
         if reach > env.u_max:  # speeds stay <= kp max|c| / kd, so "hold" (-kd v) then never saturates

@@ -35,7 +35,8 @@ from pettingzoo import ParallelEnv
 from torchrl.envs.utils import step_mdp
 
 from swarm_rl import keys
-from swarm_rl.envs import SwarmEnv, make_env, option_names
+from swarm_rl.envs import SwarmEnv
+from swarm_rl.tasks import make_env, option_names
 from swarm_rl.interop.spaces import agent_space, numpy_dtype, per_agent
 
 LABELS = (keys.EXPERT_ACTION,)  # per-agent entries that go to infos, not to the observation
@@ -150,10 +151,11 @@ class SwarmParallelEnv(ParallelEnv):
 
     # ----- state and rendering -----------------------------------------------------
     def state(self) -> np.ndarray:
-        """The env's global state (its ``"state"`` entries, flattened in spec order)."""
+        """The env's global state (its ``"state"`` entries, flattened in spec order; bool
+        entries as 0/1)."""
         if self._td is None:
             raise ValueError("state() needs reset() first")
-        parts = [self._td.get(key)[0].reshape(-1) for key in self._state_keys]
+        parts = [self._td.get(key)[0].reshape(-1).to(torch.float64) for key in self._state_keys]  # flags as 0/1
         return torch.cat(parts).cpu().numpy().astype(self.state_space.dtype)
 
     def render(self) -> np.ndarray | None:

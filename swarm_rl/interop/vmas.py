@@ -26,6 +26,7 @@ from vmas.simulator.core import Agent, Sphere, World
 from vmas.simulator.scenario import BaseScenario
 
 from swarm_rl.core.geometry import is_connected, pairwise_squared_distances, visibility
+from swarm_rl.core.records import BinGeometry, Gains
 from swarm_rl.modules.policy import make_actor
 from swarm_rl.transforms import ExpertLabels, NeighbourGraph, WaypointController
 
@@ -37,7 +38,7 @@ BIN_COUNTS = (AGENTS, "bin_counts")  # VMAS keeps ("agents", "observation") for 
 
 class RendezvousScenario(BaseScenario):
     """Rendezvous with the package's physics (scenario options: ``n_agents``, ``d_lim``,
-    ``eps``, ``disc_radius``, ``u_max``; unknown options are rejected)."""
+    ``eps``, ``disc_radius``, ``u_max``, ``dt``; unknown options are rejected)."""
 
     def make_world(self, batch_dim: int, device: torch.device, **kwargs) -> World:
         self.n_agents = kwargs.pop("n_agents", 10)
@@ -45,9 +46,10 @@ class RendezvousScenario(BaseScenario):
         self.eps = kwargs.pop("eps", 0.7)
         self.radius = kwargs.pop("disc_radius", 1.0) * math.sqrt(self.n_agents / 10)
         u_max = kwargs.pop("u_max", 3.0)
+        dt = kwargs.pop("dt", 0.1)
         if kwargs:
             raise ValueError(f"unknown RendezvousScenario options: {', '.join(sorted(kwargs))}")
-        world = World(batch_dim, device, dt=0.1, substeps=1, drag=0.0)
+        world = World(batch_dim, device, dt=dt, substeps=1, drag=0.0)
         for i in range(self.n_agents):
             world.add_agent(Agent(name=f"agent_{i}", collide=False, shape=Sphere(radius=0.03),
                                   u_range=u_max * (1 + 1e-4), mass=1.0))  # the norm clip binds; margin for rounding
@@ -101,27 +103,28 @@ def make_vmas_rendezvous(
     seed: int = 0,
     max_steps: int = 500,
     expert_labels: bool = False,
-    d_lim: float = 1.0,
-    r_in: float = 0.2,
-    num_sectors: int = 8,
+    geometry: BinGeometry = BinGeometry(),
+    gains: Gains = Gains(),
     device: str = "cpu",
 ) -> TransformedEnv:
-    """A VMAS rendezvous env that the package's policies can drive (batch ``[num_envs]``)."""
+    """A VMAS rendezvous env that the package's policies can drive (batch ``[num_envs]``):
+    the bins of ``geometry``, the waypoint controller of ``gains`` (VMAS integrates it)."""
     base = VmasEnv(scenario=RendezvousScenario(), num_envs=num_envs, continuous_actions=True,
-                   max_steps=max_steps, seed=seed, device=device, n_agents=num_agents, d_lim=d_lim)
-    geometry = {"d_lim": d_lim, "r_in": r_in, "num_sectors": num_sectors}
-    transforms = [NeighbourGraph(**geometry, positions_key=POSITION, observation_key=BIN_COUNTS)]
+                   max_steps=max_steps, seed=seed, device=device, n_agents=num_agents, d_lim=geometry.d_lim,
+                   u_max=gains.u_max, dt=gains.dt)
+    transforms = [NeighbourGraph(geometry=geometry, positions_key=POSITION, observation_key=BIN_COUNTS)]
     if expert_labels:
-        transforms.append(ExpertLabels(task="rendezvous", **geometry, positions_key=POSITION))
-    transforms.append(WaypointController(**geometry, velocities_key=VELOCITY))
+        transforms.append(ExpertLabels(task="rendezvous", geometry=geometry, gains=gains, positions_key=POSITION))
+    transforms.append(WaypointController(geometry=geometry, gains=gains, velocities_key=VELOCITY))
     return TransformedEnv(base, Compose(*transforms))
 
 
-def vmas_policy(checkpoint: str | Path, *, num_sectors: int = 8):
+def vmas_policy(checkpoint: str | Path, *, geometry: BinGeometry = BinGeometry()):
     """The checkpoint's rendezvous policy, reading the bins that ``make_vmas_rendezvous``
-    writes (with the same ``num_sectors``; a mismatch is a clear error)."""
+    writes (with the same ``geometry``; a mismatch of bins is a clear error)."""
     from swarm_rl.io.checkpoint import POLICY_FIELDS, build_net, check_compatible, load
 
     payload = load(checkpoint, require=POLICY_FIELDS)
-    check_compatible(payload, task="rendezvous", num_bins=1 + num_sectors, obs_dim=1 + num_sectors)
+    p = geometry.num_bins
+    check_compatible(payload, task="rendezvous", num_bins=p, obs_dim=p)
     return make_actor(build_net(payload), observation_key=BIN_COUNTS)

@@ -13,6 +13,7 @@ from swarm_rl.reproduce import (
     assignment,
     comm_analysis,
     comm_sweep,
+    guided_navigation,
     performance,
     robustness,
     snapshots,
@@ -20,7 +21,7 @@ from swarm_rl.reproduce import (
 from swarm_rl.reproduce.common import Settings
 from swarm_rl.reproduce.runner import reproduce
 
-SECTIONS = {m.NAME: m for m in (performance, snapshots, comm_sweep, comm_analysis, assignment, animations,
-                                 robustness)}
+SECTIONS = {m.NAME: m for m in (performance, snapshots, comm_sweep, comm_analysis, assignment, guided_navigation,
+                                 animations, robustness)}
 
 __all__ = ["SECTIONS", "Settings", "reproduce"]

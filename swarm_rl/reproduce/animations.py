@@ -7,7 +7,7 @@ from pathlib import Path
 
 import torch
 
-from swarm_rl.envs import make_env
+from swarm_rl.tasks import make_env
 from swarm_rl.evaluation import run_episodes
 from swarm_rl.evaluation.render import save_animation
 from swarm_rl.reproduce.common import Settings, LabelledPolicies

@@ -12,7 +12,7 @@ import torch
 from matplotlib.collections import EllipseCollection
 
 from swarm_rl import keys
-from swarm_rl.envs import make_env
+from swarm_rl.tasks import make_env
 from swarm_rl.evaluation import run_episodes
 from swarm_rl.evaluation.render import draw_frame
 from swarm_rl.reproduce.common import LabelledPolicies, Settings, cell, checkpoint_info, evaluate_labelled, markdown_table

@@ -40,6 +40,7 @@ class Settings:
         "learned_n25": CHECKPOINTS / "rendezvous_n25.pt",
         "learned_n0": CHECKPOINTS / "rendezvous_n0.pt",
         "learned_pa_n25": CHECKPOINTS / "particle_assignment_n25.pt",
+        **{f"learned_gn_n{n}": CHECKPOINTS / f"guided_navigation_n{n}.pt" for n in (0, 2, 25)},
     })
     command: str = ""
     workers: int = 1

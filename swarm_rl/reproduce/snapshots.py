@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt
 import torch
 
 from swarm_rl import keys
-from swarm_rl.envs import make_env
+from swarm_rl.tasks import make_env
 from swarm_rl.evaluation import run_episodes
 from swarm_rl.reproduce.common import Settings, LabelledPolicies
 from swarm_rl.reproduce.figures import frame_grid, save

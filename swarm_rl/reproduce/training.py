@@ -15,7 +15,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from swarm_rl.sweep import Sweep, expand, load_sweep, run_sweep
-from swarm_rl.trainers.config import CONFIG_DIR
+from swarm_rl.tasks.base import CONFIG_DIR
 
 COMM_SWEEP = CONFIG_DIR / "sweeps" / "comm_size.yaml"
 SWEEP_DIR = Path(__file__).resolve().parents[2] / "checkpoints" / "sweep"

@@ -26,7 +26,8 @@ from pathlib import Path
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from swarm_rl.trainers.config import CONFIG_DIR, load_config
+from swarm_rl.tasks.base import CONFIG_DIR
+from swarm_rl.trainers.config import load_config
 
 FIELDS = ("base", "overrides", "axes", "name")
 OWNED = "logger.out_dir"  # set by the sweep, one folder per run

@@ -32,7 +32,7 @@ from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
-from swarm_rl.envs import make_env
+from swarm_rl.tasks import make_env
 from swarm_rl.modules.policy import message_primer
 from swarm_rl.parallel import available_cpus
 

@@ -1,7 +1,7 @@
 """Training configuration: typed sections, YAML defaults per task, validated overrides.
 
-``load_config(["task=particle_assignment", "comm_size=2", "seed=3"])`` reads
-``swarm_rl/configs/<task>.yaml`` (``finetune_<task>.yaml`` with ``stage=finetune``) over
+``load_config(["task=particle_assignment", "comm_size=2", "seed=3"])`` reads the task's
+default config (:attr:`swarm_rl.tasks.Task.config`, ``finetune_config`` with ``stage=finetune``) over
 the dataclass defaults, applies the overrides, rejects unknown keys and wrongly typed
 values (so ``lr=1e-3`` is a float, not a string), and checks the values' ranges, each with
 an error naming the field.
@@ -10,7 +10,6 @@ an error naming the field.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Optional
 
 from omegaconf import DictConfig, OmegaConf
@@ -18,9 +17,8 @@ from omegaconf.errors import OmegaConfBaseException
 
 from swarm_rl.devices import check_device
 from swarm_rl.envs.starts import START_OPTIONS
+from swarm_rl.tasks import get_task, task_names
 
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
-TASKS = ("rendezvous", "particle_assignment")
 STAGES = ("imitation", "finetune")
 
 
@@ -29,11 +27,11 @@ class EnvSection:
     num_agents: int = 10  # K during training
     num_envs: int = 10  # swarms simulated in parallel (the paper's n_batch)
     params: dict = field(default_factory=dict)  # further task parameters, e.g. {horizon: 300}
-    # training starts (rendezvous only): 0 = uniform in the K-agent disc; M > num_agents =
+    # training starts (tasks with starts, e.g. rendezvous): 0 = uniform in the K-agent disc; M > num_agents =
     # random connected patches of an M-agent swarm at the same density. Evaluation always
     # starts from the disc.
     patch_of: int = 0
-    # shape family of the training starts (rendezvous only; of the M-agent pool with
+    # shape family of the training starts (tasks with starts; of the M-agent pool with
     # patch_of): "disc" (the paper's), "mixed" (a family drawn per swarm) or one of
     # swarm_rl.envs.starts.START_FAMILIES, all at the disc's density
     start: str = "disc"
@@ -158,7 +156,7 @@ def _check(cfg: DictConfig) -> None:
         if not ok:
             raise ValueError(f"config field {name} {rule}, got {OmegaConf.select(cfg, name)!r}")
 
-    need(cfg.task in TASKS, "task", f"must be one of {TASKS}")
+    need(cfg.task in task_names(), "task", f"must be one of {', '.join(task_names())}")
     need(cfg.stage in STAGES, "stage", f"must be one of {STAGES}")
     need(cfg.stage == "finetune" or cfg.init == "none", "init", "must be 'none' unless stage=finetune")
     check_device(cfg.device, field="config field device")
@@ -168,9 +166,10 @@ def _check(cfg: DictConfig) -> None:
     need(cfg.env.num_envs >= 1, "env.num_envs", "must be >= 1")
     need(cfg.env.patch_of == 0 or cfg.env.patch_of > cfg.env.num_agents, "env.patch_of",
          f"must be 0 or greater than env.num_agents ({cfg.env.num_agents})")
-    need(cfg.env.patch_of == 0 or cfg.task == "rendezvous", "env.patch_of", "must be 0 unless task=rendezvous")
+    starts = get_task(cfg.task).starts  # the task takes start families and patches
+    need(cfg.env.patch_of == 0 or starts, "env.patch_of", f"must be 0: the {cfg.task} task has no patch starts")
     need(cfg.env.start in START_OPTIONS, "env.start", f"must be one of {', '.join(START_OPTIONS)}")
-    need(cfg.env.start == "disc" or cfg.task == "rendezvous", "env.start", "must be 'disc' unless task=rendezvous")
+    need(cfg.env.start == "disc" or starts, "env.start", f"must be 'disc': the {cfg.task} task has no start families")
     need(cfg.env.goal_hold >= 0, "env.goal_hold", "must be >= 0")
     need(cfg.model.aggregate in ("sum", "concat"), "model.aggregate", "must be 'sum' or 'concat'")
     need(cfg.model.input_norm in ("normalized", "raw"), "model.input_norm", "must be 'normalized' or 'raw'")
@@ -224,12 +223,17 @@ def load_config(overrides: list[str] | None = None, *, base: dict | None = None)
         schema = OmegaConf.structured(TrainConfig)
         if base is None:
             task = cli.get("task", "rendezvous")
-            if task not in TASKS:
-                raise ValueError(f"config field task must be one of {TASKS}, got {task!r}")
+            if task not in task_names():
+                raise ValueError(f"config field task must be one of {', '.join(task_names())}, got {task!r}")
             stage = cli.get("stage", "imitation")
             if stage not in STAGES:
                 raise ValueError(f"config field stage must be one of {STAGES}, got {stage!r}")
-            base = OmegaConf.load(CONFIG_DIR / f"{'finetune_' if stage == 'finetune' else ''}{task}.yaml")
+            path = get_task(task).config_path(stage)
+            if path is not None:
+                base = OmegaConf.load(path)
+            else:  # a task without a config: the defaults, its own control laws as the baselines
+                base = OmegaConf.create({"task": task, "stage": stage,
+                                         "eval": {"baselines": list(get_task(task).policies)}})
         cfg = OmegaConf.merge(schema, base, cli)
         OmegaConf.resolve(cfg)
     except OmegaConfBaseException as error:

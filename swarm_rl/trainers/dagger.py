@@ -15,31 +15,20 @@ optimizer, RNG states, packed buffer) resumes a killed run exactly.
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
-from tqdm.auto import tqdm
 
 from swarm_rl import keys
-from swarm_rl.envs import make_env
 from swarm_rl.modules.mixture import ExpertMixture
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor
 from swarm_rl.objectives import ImitationLoss
-from swarm_rl.io import checkpoint as ckpt
-from swarm_rl.trainers.collect import make_collection, resolve_workers
-from swarm_rl.trainers.config import load_config, training_params, training_starts
+from swarm_rl.trainers.config import load_config
+from swarm_rl.trainers.loop import eval_postfix
 from swarm_rl.trainers.replay import PackedReplayBuffer
-from swarm_rl.trainers.loop import (
-    end_of_batch,
-    eval_postfix,
-    final_evaluation,
-    log_baselines,
-    make_logger,
-    policy_evaluator,
-)
+from swarm_rl.trainers.run import Run
 
 SEGMENT_KEYS = (keys.OBSERVATION, keys.NEIGHBOUR_BINS, keys.MESSAGE, keys.IS_INIT, keys.EXPERT_ACTION)
 
@@ -57,70 +46,31 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
     Returns ``history`` (the metrics of every batch run by this call), ``rows`` (the final
     evaluation table) and ``net`` (the trained network).
     """
-    # ----- derived values --------------------------------------------------------
-    torch.set_num_threads(cfg.train.threads)
-    device = torch.device(cfg.device)  # validated by load_config
-    out_dir = Path(cfg.logger.out_dir)
-    checkpoint_path = out_dir / "checkpoint.pt"
-    length, steps = cfg.loss.segment_length, cfg.collector.steps_per_batch
-    state = ckpt.load(checkpoint_path) if resume else None
-    torch.manual_seed(cfg.seed)
-
-    workers = resolve_workers(cfg.collector.workers, num_envs=cfg.env.num_envs,
-                              resumed=state.get("workers", 1) if state is not None else None)
-
-    # ----- environment, policy, collector, loss ------------------------------------
-    env_kwargs = {"expert_labels": True, **training_starts(cfg), **training_params(cfg)}
-    base_env = make_env(cfg.task, num_agents=cfg.env.num_agents, batch_size=[cfg.env.num_envs],
-                        seed=cfg.seed, device=device, **env_kwargs)
-    net = DistributedPolicyNet(obs_dim=base_env.observation_dim, num_bins=base_env.num_bins,
-                               comm_size=cfg.comm_size, **cfg.model).to(device)  # initialised on the CPU
+    # ----- run, policy, collector, loss --------------------------------------------
+    run = Run.start(cfg, resume=resume, expert_labels=True, progress=progress)
+    env, length = run.env, cfg.loss.segment_length
+    net = DistributedPolicyNet(obs_dim=env.observation_dim, num_bins=env.num_bins,
+                               comm_size=cfg.comm_size, **cfg.model).to(run.device)  # initialised on the CPU
     mixture = ExpertMixture(cfg.collector.beta)
-    collection = make_collection(
-        base_env=base_env, env_kwargs=env_kwargs, inflow_shape=net.inflow_shape,
-        policy=TensorDictSequential(make_actor(net), mixture), steps=steps, seed=cfg.seed, workers=workers,
-        backend=cfg.collector.backend, ray_address=cfg.collector.ray_address, threads=cfg.train.threads,
-        device=device,
-    )
+    collection = run.collection(TensorDictSequential(make_actor(net), mixture), inflow_shape=net.inflow_shape)
     loss_fn = ImitationLoss(net)
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.train.lr)
     buffer = None
     if cfg.buffer.capacity:
         buffer = PackedReplayBuffer(capacity=cfg.buffer.capacity, batch_size=cfg.buffer.batch_size,
-                                    num_agents=cfg.env.num_agents, num_bins=base_env.num_bins, device=device)
-    start = 0
-    if state is not None:
-        ckpt.check_resumable(state, net, task=cfg.task, num_bins=base_env.num_bins, obs_dim=base_env.observation_dim)
-        net.load_state_dict(state["state_dict"])
-        optimizer.load_state_dict(state["optimizer"])
-        ckpt.restore_rng(state, base_env)
-        mixture.beta = state["beta"]
-        if buffer is not None and state.get("buffer") is not None:
-            buffer.load_state_dict(state["buffer"])
-        start = state["iteration"]
-    logger = make_logger(cfg, out_dir)
-    env_params = {"d_lim": base_env.d_lim, "r_in": base_env.r_in, "num_sectors": base_env.num_sectors}
-    config = OmegaConf.to_container(cfg)
+                                    num_agents=cfg.env.num_agents, num_bins=env.num_bins, device=run.device)
+    start = run.restore(net, optimizer)
+    if run.state is not None:
+        mixture.beta = run.state["beta"]
+        if buffer is not None and run.state.get("buffer") is not None:
+            buffer.load_state_dict(run.state["buffer"])
 
     def save(iteration: int, metrics: dict) -> None:
-        payload = ckpt.policy_payload(task=cfg.task, net=net, env_params=env_params, config=config)
-        payload.update(
-            iteration=iteration, metrics=metrics, optimizer=optimizer.state_dict(), beta=mixture.beta,
-            rng=ckpt.rng_state(base_env), workers=workers,
-            buffer=buffer.state_dict() if buffer is not None else None,
-        )
-        ckpt.save_atomic(payload, checkpoint_path)
-
-    evaluate_policies = policy_evaluator(cfg, net)
-
-    log_baselines(cfg, evaluate_policies, logger, start)
+        run.save(iteration, metrics, net, optimizer, beta=mixture.beta,
+                 buffer=buffer.state_dict() if buffer is not None else None)
 
     # ----- training loop -----------------------------------------------------------
-    metrics: dict = {}
-    history: list[dict] = []
-    bar = tqdm(range(start, cfg.train.iterations), initial=start, total=cfg.train.iterations,
-               desc=f"dagger {cfg.task} n={cfg.comm_size}", disable=not progress)
-    for iteration in bar:
+    for iteration in run.batches(net, start, desc=f"dagger {cfg.task} n={cfg.comm_size}"):
         t0 = time.perf_counter()
         batch = collection.batch(iteration)
         t1 = time.perf_counter()
@@ -150,15 +100,13 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
             "time/update_s": time.perf_counter() - t1,
         }
         mixture.beta *= cfg.collector.beta_decay
-        done = iteration + 1
-        end_of_batch(cfg, done, metrics, logger=logger, history=history, evaluate_policies=evaluate_policies,
-                     save=save)
-        bar.set_postfix(loss=f"{metrics['train/loss']:.3f}", agree=f"{metrics['train/agreement']:.2f}", **eval_postfix(metrics))
-    collection.shutdown()
+        run.end_of_batch(iteration + 1, metrics, save=save)
+        run.bar.set_postfix(loss=f"{metrics['train/loss']:.3f}", agree=f"{metrics['train/agreement']:.2f}",
+                            **eval_postfix(metrics))
 
     # ----- final evaluation ----------------------------------------------------------
-    rows = final_evaluation(cfg, evaluate_policies, checkpoint_path, out_dir)
-    return {"history": history, "rows": rows, "net": net}
+    rows = run.finish(collection)
+    return {"history": run.history, "rows": rows, "net": net}
 
 
 def main(overrides: list[str] | None = None, *, resume: bool = False, progress: bool = True) -> dict:

@@ -21,26 +21,17 @@ import time
 from pathlib import Path
 
 import torch
-from omegaconf import DictConfig, OmegaConf, open_dict
-from tqdm.auto import tqdm
+from omegaconf import DictConfig, open_dict
 
 from swarm_rl import keys
-from swarm_rl.envs import make_env
-from swarm_rl.modules.critic import CentralizedCritic, make_critic
+from swarm_rl.io import checkpoint as ckpt
+from swarm_rl.modules.critic import CentralizedCritic, make_critic, state_inputs
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor
 from swarm_rl.objectives.ppo import FinetuneLoss
-from swarm_rl.io import checkpoint as ckpt
-from swarm_rl.trainers.collect import make_collection, resolve_workers
-from swarm_rl.trainers.config import training_params, training_starts
+from swarm_rl.tasks import get_task
 from swarm_rl.trainers.dagger import to_segments
-from swarm_rl.trainers.loop import (
-    end_of_batch,
-    eval_postfix,
-    final_evaluation,
-    log_baselines,
-    make_logger,
-    policy_evaluator,
-)
+from swarm_rl.trainers.loop import eval_postfix
+from swarm_rl.trainers.run import Run
 
 PPO_KEYS = (keys.OBSERVATION, keys.NEIGHBOUR_BINS, keys.MESSAGE, keys.IS_INIT, keys.ACTION,
             keys.ACTION_LOG_PROB, keys.ADVANTAGE, keys.VALUE_TARGET, keys.STATE)
@@ -68,65 +59,27 @@ def build_networks(cfg: DictConfig, env) -> tuple[DistributedPolicyNet, Distribu
 
 def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> dict:
     """Run (or, with ``resume``, continue) one PPO run; returns ``history``, ``rows``, ``net``."""
-    # ----- derived values --------------------------------------------------------
-    cfg = copy.deepcopy(cfg)
-    torch.set_num_threads(cfg.train.threads)
-    device = torch.device(cfg.device)  # validated by load_config
-    out_dir = Path(cfg.logger.out_dir)
-    checkpoint_path = out_dir / "checkpoint.pt"
-    length, steps, ppo = cfg.loss.segment_length, cfg.collector.steps_per_batch, cfg.ppo
-    state = ckpt.load(checkpoint_path) if resume else None
-    torch.manual_seed(cfg.seed)
-    workers = resolve_workers(cfg.collector.workers, num_envs=cfg.env.num_envs,
-                              resumed=state.get("workers", 1) if state is not None else None)
-
-    # ----- environment, policy, critic, collector, loss ------------------------------
-    env_kwargs = {"expert_labels": False, **training_starts(cfg), **training_params(cfg)}
-    base_env = make_env(cfg.task, num_agents=cfg.env.num_agents, batch_size=[cfg.env.num_envs],
-                        seed=cfg.seed, device=device, **env_kwargs)
-    net, reference = build_networks(cfg, base_env)
-    critic = CentralizedCritic(num_agents=cfg.env.num_agents, with_targets=cfg.task == "particle_assignment",
-                               hidden=list(ppo.critic_hidden)).to(device)
-    collection = make_collection(
-        base_env=base_env, env_kwargs=env_kwargs, inflow_shape=net.inflow_shape,
-        policy=make_actor(net, log_prob=True), steps=steps, seed=cfg.seed, workers=workers,
-        backend=cfg.collector.backend, ray_address=cfg.collector.ray_address, threads=cfg.train.threads,
-        device=device,
-    )
+    # ----- run, policy, critic, collector, loss ------------------------------------
+    cfg = copy.deepcopy(cfg)  # build_networks writes the init checkpoint's architecture into it
+    run = Run.start(cfg, resume=resume, expert_labels=False, progress=progress)
+    length, ppo = cfg.loss.segment_length, cfg.ppo
+    net, reference = build_networks(cfg, run.env)
+    critic = CentralizedCritic(inputs=state_inputs(run.env), points=get_task(cfg.task).critic_points,
+                               hidden=list(ppo.critic_hidden)).to(run.device)
+    collection = run.collection(make_actor(net, log_prob=True), inflow_shape=net.inflow_shape)
     loss_fn = FinetuneLoss(net=net, critic=make_critic(critic), reference=reference,
                            clip_epsilon=ppo.clip_epsilon, entropy_coef=ppo.entropy_coef,
                            critic_coef=ppo.critic_coef, kl_coef=ppo.kl_coef if reference is not None else 0.0,
                            gamma=ppo.gamma, lmbda=ppo.lmbda)
     optimizer = torch.optim.Adam([{"params": net.parameters(), "lr": cfg.train.lr},
                                   {"params": critic.parameters(), "lr": ppo.critic_lr}])
-    start = 0
-    if state is not None:
-        ckpt.check_resumable(state, net, task=cfg.task, num_bins=base_env.num_bins, obs_dim=base_env.observation_dim)
-        net.load_state_dict(state["state_dict"])
-        critic.load_state_dict(state["critic"])
-        optimizer.load_state_dict(state["optimizer"])
-        ckpt.restore_rng(state, base_env)
-        start = state["iteration"]
-    logger = make_logger(cfg, out_dir)
-    env_params = {"d_lim": base_env.d_lim, "r_in": base_env.r_in, "num_sectors": base_env.num_sectors}
-    config = OmegaConf.to_container(cfg)
+    start = run.restore(net, optimizer, modules={"critic": critic})
 
     def save(iteration: int, metrics: dict) -> None:
-        payload = ckpt.policy_payload(task=cfg.task, net=net, env_params=env_params, config=config)
-        payload.update(iteration=iteration, metrics=metrics, optimizer=optimizer.state_dict(),
-                       critic=critic.state_dict(),
-                       rng=ckpt.rng_state(base_env), workers=workers)
-        ckpt.save_atomic(payload, checkpoint_path)
-
-    evaluate_policies = policy_evaluator(cfg, net)
-
-    log_baselines(cfg, evaluate_policies, logger, start)
+        run.save(iteration, metrics, net, optimizer, critic=critic.state_dict())
 
     # ----- training loop -----------------------------------------------------------
-    history: list[dict] = []
-    bar = tqdm(range(start, cfg.train.iterations), initial=start, total=cfg.train.iterations,
-               desc=f"ppo {cfg.task} init={Path(cfg.init).name}", disable=not progress)
-    for iteration in bar:
+    for iteration in run.batches(net, start, desc=f"ppo {cfg.task} init={Path(cfg.init).name}"):
         t0 = time.perf_counter()
         batch = collection.batch(iteration)
         t1 = time.perf_counter()
@@ -154,12 +107,9 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
             "time/collect_s": t1 - t0,
             "time/update_s": time.perf_counter() - t1,
         })
-        done = iteration + 1
-        end_of_batch(cfg, done, metrics, logger=logger, history=history, evaluate_policies=evaluate_policies,
-                     save=save)
-        bar.set_postfix(reward=f"{metrics['collect/reward_per_step']:.2f}", **eval_postfix(metrics))
-    collection.shutdown()
+        run.end_of_batch(iteration + 1, metrics, save=save)
+        run.bar.set_postfix(reward=f"{metrics['collect/reward_per_step']:.2f}", **eval_postfix(metrics))
 
     # ----- final evaluation ----------------------------------------------------------
-    rows = final_evaluation(cfg, evaluate_policies, checkpoint_path, out_dir)
-    return {"history": history, "rows": rows, "net": net}
+    rows = run.finish(collection)
+    return {"history": run.history, "rows": rows, "net": net}

@@ -16,15 +16,17 @@ from torchrl.envs import Transform
 
 from swarm_rl import keys
 from swarm_rl.core.dynamics import clip_norm, pd_control
-from swarm_rl.core.geometry import action_centres, num_bins
+from swarm_rl.core.records import BinGeometry, Gains
 
 
 class WaypointController(Transform):
     """Discrete action centres in, PD forces out (an inverse transform on the action).
 
     Keyword Args:
-        d_lim, r_in, num_sectors: the bins' geometry, which fixes the action centres.
-        kp, kd, u_max: PD gains and force limit (the package's defaults).
+        geometry: the bins' geometry, which fixes the action centres
+            (:class:`~swarm_rl.core.records.BinGeometry`; default the package's).
+        gains: the PD gains and force limit (:class:`~swarm_rl.core.records.Gains`; its
+            ``dt`` is the simulator's business).
         action_key: the action entry, discrete outside and a force [*B, K, 2] inside.
         velocities_key: per-agent velocities [*B, K, 2] in the env's observation.
     """
@@ -32,23 +34,21 @@ class WaypointController(Transform):
     def __init__(
         self,
         *,
-        d_lim: float = 1.0,
-        r_in: float = 0.2,
-        num_sectors: int = 8,
-        kp: float = 4.0,
-        kd: float = 3.0,
-        u_max: float = 3.0,
+        geometry: BinGeometry = BinGeometry(),
+        gains: Gains = Gains(),
         action_key=keys.ACTION,
         velocities_key=keys.VELOCITIES,
     ):
-        for name, value in (("kp", kp), ("kd", kd), ("u_max", u_max)):
-            if not (isinstance(value, (int, float)) and value > 0):
-                raise ValueError(f"{name} must be a positive number, got {value!r}")
+        if not isinstance(geometry, BinGeometry):
+            raise ValueError(f"geometry must be a BinGeometry, got {type(geometry).__name__}")
+        if not isinstance(gains, Gains):
+            raise ValueError(f"gains must be a Gains, got {type(gains).__name__}")
         super().__init__(in_keys_inv=[action_key], out_keys_inv=[action_key])
-        self.kp, self.kd, self.u_max = float(kp), float(kd), float(u_max)
+        self.geometry, self.gains = geometry, gains
+        self.kp, self.kd, self.u_max = gains.kp, gains.kd, gains.u_max
         self.velocities_key = velocities_key
-        self.num_bins = num_bins(num_sectors)
-        self.register_buffer("centres", action_centres(r_in=r_in, d_lim=d_lim, num_sectors=num_sectors))
+        self.num_bins = geometry.num_bins
+        self.register_buffer("centres", geometry.action_centres())
 
     def force(self, action: torch.Tensor, velocities: torch.Tensor) -> torch.Tensor:
         """action [*B, K] int64, velocities [*B, K, 2] -> force [*B, K, 2]"""

@@ -15,7 +15,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -25,6 +25,7 @@ from torchrl.envs import Compose, Transform, TransformedEnv
 from swarm_rl import keys
 from swarm_rl.modules.channel import MessageChannel
 from swarm_rl.options import parse_pairs
+from swarm_rl.tasks import get_task
 from swarm_rl.transforms.graph import NeighbourGraph
 
 NEVER = torch.iinfo(torch.int64).max  # failure step of an agent that never fails
@@ -180,24 +181,23 @@ class Faults:
     def transforms(self, env, *, seed: int = 0) -> list[Transform]:
         """The env-side transforms of these faults for one of the package's envs."""
         out: list[Transform] = []
+        supported = get_task(env.task).env_faults
         if self.agent_failure:
-            if not env.supports_failures:
+            if "agent_failure" not in supported:
                 raise ValueError(f"fault agent_failure is not defined for the {env.task} task")
             out.append(AgentFailure(fraction=self.agent_failure, at_step=self.failure_step, seed=seed))
         if self.observation_noise or self.visibility:
-            if env.task != "rendezvous":
-                raise ValueError(
-                    "faults observation_noise and visibility act on the agent-to-agent view; "
-                    f"the {env.task} observation also counts targets"
-                )
+            for name in ("observation_noise", "visibility"):
+                if getattr(self, name) and name not in supported:
+                    raise ValueError(f"fault {name} acts on the agent-to-agent view, which is not the whole "
+                                     f"{env.task} observation")
             radius = self.visibility or env.d_lim
             if not env.r_in < radius <= env.d_lim:
                 raise ValueError(f"fault visibility must lie in (r_in, d_lim] = ({env.r_in}, {env.d_lim}], got {radius}")
             if env.sparse and self.observation_noise:
                 raise ValueError("fault observation_noise needs the dense layout: --env neighbours=dense")
-            out.append(NeighbourGraph(d_lim=radius, r_in=env.r_in, num_sectors=env.num_sectors,
-                                      noise=self.observation_noise, seed=seed + 1,
-                                      neighbours="sparse" if env.sparse else "dense"))
+            out.append(NeighbourGraph(geometry=replace(env.geometry, d_lim=radius), noise=self.observation_noise,
+                                      seed=seed + 1, neighbours="sparse" if env.sparse else "dense"))
         return out
 
     def apply(self, env, *, seed: int = 0):

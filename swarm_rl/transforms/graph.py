@@ -24,7 +24,6 @@ from swarm_rl import keys
 from swarm_rl.core.geometry import (
     bin_counts,
     masked_bins,
-    num_bins,
     radial_bins,
     relative_positions,
     squared_norm,
@@ -32,6 +31,7 @@ from swarm_rl.core.geometry import (
     visible_bins,
 )
 from swarm_rl.core.neighbours import neighbour_view
+from swarm_rl.core.records import BinGeometry
 from swarm_rl.transforms._specs import agent_count, finite, set_agent_entry
 
 
@@ -39,9 +39,9 @@ class NeighbourGraph(Transform):
     """Neighbour graph + radial bins + per-bin counts from per-agent positions.
 
     Keyword Args:
-        d_lim: visibility radius.
-        r_in: radius of the inner bin, in ``(0, d_lim)``.
-        num_sectors: ring sectors (``P = 1 + num_sectors``).
+        geometry: the bins' geometry (:class:`~swarm_rl.core.records.BinGeometry`; default
+            the package's); its ``d_lim`` is the visibility radius, so a reduced visibility
+            is ``dataclasses.replace(geometry, d_lim=r)``.
         positions_key: where the positions [*B, K, 2] are (default ``("state", "positions")``).
         observation_key: where the counts go (default ``("agents", "observation")``).
         noise: standard deviation of the Gaussian noise on every measured offset ``j - i``
@@ -55,21 +55,15 @@ class NeighbourGraph(Transform):
     def __init__(
         self,
         *,
-        d_lim: float = 1.0,
-        r_in: float = 0.2,
-        num_sectors: int = 8,
+        geometry: BinGeometry = BinGeometry(),
         positions_key=keys.POSITIONS,
         observation_key=keys.OBSERVATION,
         noise: float = 0.0,
         seed: int = 0,
         neighbours: str = "dense",
     ):
-        if not (isinstance(d_lim, (int, float)) and d_lim > 0):
-            raise ValueError(f"d_lim must be a positive number, got {d_lim!r}")
-        if not (isinstance(r_in, (int, float)) and 0 < r_in < d_lim):
-            raise ValueError(f"r_in must lie in (0, d_lim) = (0, {d_lim}), got {r_in!r}")
-        if not isinstance(num_sectors, int) or num_sectors < 1:
-            raise ValueError(f"num_sectors must be an integer >= 1, got {num_sectors!r}")
+        if not isinstance(geometry, BinGeometry):
+            raise ValueError(f"geometry must be a BinGeometry, got {type(geometry).__name__}")
         if not (isinstance(noise, (int, float)) and noise >= 0):
             raise ValueError(f"noise must be a standard deviation >= 0, got {noise!r}")
         if neighbours not in ("dense", "sparse"):
@@ -81,26 +75,26 @@ class NeighbourGraph(Transform):
         if noise > 0:
             out_keys.append(keys.RELATIVE_POSITIONS)
         super().__init__(in_keys=[positions_key], out_keys=out_keys)
-        self.d_lim, self.r_in, self.num_sectors = float(d_lim), float(r_in), num_sectors
-        self.num_bins = num_bins(num_sectors)
+        self.geometry = geometry
+        self.d_lim, self.num_bins = geometry.d_lim, geometry.num_bins
         self.noise = float(noise)
         self.generator = torch.Generator(device="cpu").manual_seed(int(seed))  # CPU draws: alike on every device
 
     def graph(self, positions: torch.Tensor) -> dict:
         """positions [*B, K, 2] -> the out-keys' values."""
-        geometry = {"r_in": self.r_in, "num_sectors": self.num_sectors}
         observation_key, adjacency_key, bins_key = self.out_keys[:3]
         if self.sparse:
-            view = neighbour_view(positions, d_lim=self.d_lim, **geometry)
+            view = neighbour_view(positions, **self.geometry.as_dict())
             return {observation_key: view.counts, adjacency_key: view.neighbours, bins_key: view.bins}
         if self.noise == 0:
-            view = visible_bins(positions, d_lim=self.d_lim, **geometry)
+            view = visible_bins(positions, **self.geometry.as_dict())
             return {observation_key: view.counts, adjacency_key: view.visible, bins_key: view.bins}
         relative = relative_positions(positions)  # [*B, K, K, 2], j seen from i
         draw = torch.randn(relative.shape, generator=self.generator, dtype=relative.dtype, device="cpu")
         relative = relative + self.noise * draw.to(relative.device)
         visible = visibility(squared_norm(relative), self.d_lim, exclude_self=True)
-        bins = masked_bins(radial_bins(relative, **geometry), visible, self.num_bins)
+        bins = masked_bins(radial_bins(relative, r_in=self.geometry.r_in, num_sectors=self.geometry.num_sectors),
+                           visible, self.num_bins)
         return {
             observation_key: bin_counts(bins, self.num_bins),
             adjacency_key: visible,
@@ -135,6 +129,5 @@ class NeighbourGraph(Transform):
         return observation_spec
 
     def __repr__(self) -> str:
-        return (f"{type(self).__name__}(d_lim={self.d_lim}, r_in={self.r_in}, "
-                f"num_sectors={self.num_sectors}, noise={self.noise}, positions_key={self.in_keys[0]}, "
+        return (f"{type(self).__name__}({self.geometry}, noise={self.noise}, positions_key={self.in_keys[0]}, "
                 f"neighbours={'sparse' if self.sparse else 'dense'!r})")

@@ -1,12 +1,14 @@
 """``ExpertLabels``: the centralized expert's action for every agent, as a transform.
 
-The label is what the task's expert (``swarm_rl.experts.laws``, the code the environments
-call) would do from the global state: head for the centre of the smallest enclosing circle
-of the working agents (rendezvous) or for the bottleneck-assigned target (particle
-assignment), as the nearest of the ``P`` action centres.
+The label is what the task's expert (:attr:`swarm_rl.tasks.Task.expert`, the law the
+environments call) would do from the global state, e.g. head for the centre of the
+smallest enclosing circle of the working agents (rendezvous) or for the bottleneck-assigned
+target (particle assignment), as the nearest of the ``P`` action centres.
 """
 
 from __future__ import annotations
+
+from collections.abc import Mapping
 
 import torch
 from tensordict import TensorDictBase
@@ -14,51 +16,57 @@ from torchrl.data import Categorical, Composite
 from torchrl.envs import Transform
 
 from swarm_rl import keys
-from swarm_rl.core.geometry import action_centres, num_bins
-from swarm_rl.experts.laws import assignment_expert, rendezvous_expert
+from swarm_rl.core.records import BinGeometry, Gains
+from swarm_rl.tasks import get_task
 from swarm_rl.transforms._specs import agent_count, finite, set_agent_entry
-
-TASKS = ("rendezvous", "particle_assignment")
 
 
 class ExpertLabels(Transform):
-    """Writes ``("agents", "expert_action")`` [*B, K] from positions (and targets).
+    """Writes ``("agents", "expert_action")`` [*B, K] from what the task's expert reads.
 
     Keyword Args:
-        task: ``"rendezvous"`` or ``"particle_assignment"``.
-        d_lim, r_in, num_sectors: the bins' geometry, which fixes the action centres.
-        positions_key: per-agent positions [*B, K, 2].
-        targets_key: targets [*B, K, 2] (particle assignment).
+        task: a registered task's name (``swarm-rl tasks``).
+        geometry: the bins' geometry, which fixes the action centres
+            (:class:`~swarm_rl.core.records.BinGeometry`).
+        gains: the controller (:class:`~swarm_rl.core.records.Gains`), for experts that
+            predict the motion (guided navigation's).
+        positions_key: per-agent positions [*B, K, 2] (default ``("state", "positions")``).
+        targets_key: the targets [*B, K, 2] (particle assignment).
         failed_key: optional [*B, K] bool of failed agents (rendezvous leaves them out).
+        renames: further keys of the expert's inputs, ``{the env's key: this pipeline's key}``.
     """
 
     def __init__(
         self,
         *,
         task: str,
-        d_lim: float = 1.0,
-        r_in: float = 0.2,
-        num_sectors: int = 8,
+        geometry: BinGeometry = BinGeometry(),
+        gains: Gains = Gains(),
         positions_key=keys.POSITIONS,
         targets_key=keys.TARGETS,
         failed_key=keys.FAILED,
+        renames: Mapping | None = None,
     ):
-        if task not in TASKS:
-            raise ValueError(f"task must be one of {TASKS}, got {task!r}")
-        in_keys = [positions_key] + ([targets_key] if task == "particle_assignment" else [])
-        super().__init__(in_keys=in_keys, out_keys=[keys.EXPERT_ACTION])
-        self.task, self.failed_key = task, failed_key
-        self.num_bins = num_bins(num_sectors)
-        self.register_buffer("centres", action_centres(r_in=r_in, d_lim=d_lim, num_sectors=num_sectors))
+        spec = get_task(task).expert
+        where = {keys.POSITIONS: positions_key, keys.TARGETS: targets_key, keys.FAILED: failed_key, **(renames or {})}
+        super().__init__(in_keys=[where.get(key, key) for key in spec.in_keys], out_keys=[keys.EXPERT_ACTION])
+        self.task, self.law = task, spec.law
+        self.optional_keys = {arg: where.get(key, key) for arg, key in spec.optional_keys.items()}
+        constants = {**geometry.as_dict(), **gains.as_dict()}
+        self.params = {name: constants[name] for name in spec.params}
+        self.num_bins = geometry.num_bins
+        self.register_buffer("centres", geometry.action_centres())
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        positions = finite(next_tensordict.get(self.in_keys[0]), self.in_keys[0])
-        centres = self.centres.to(positions.device)
-        if self.task == "rendezvous":
-            label = rendezvous_expert(positions, centres, failed=next_tensordict.get(self.failed_key, None))
-        else:
-            targets = finite(next_tensordict.get(self.in_keys[1]), self.in_keys[1])
-            label = assignment_expert(positions, targets, centres)
+        inputs = []
+        for key in self.in_keys:
+            value = next_tensordict.get(key, None)
+            if value is None:
+                raise ValueError(f"ExpertLabels({self.task}): the tensordict has no {key!r} (see renames)")
+            inputs.append(finite(value, key) if value.is_floating_point() else value)
+        optional = {arg: next_tensordict.get(key, None) for arg, key in self.optional_keys.items()}
+        optional = {arg: value for arg, value in optional.items() if value is not None}
+        label = self.law(*inputs, self.centres.to(inputs[0].device), **optional, **self.params)
         next_tensordict.set(self.out_keys[0], label)
         return next_tensordict
 
@@ -73,4 +81,4 @@ class ExpertLabels(Transform):
         return observation_spec
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(task={self.task!r}, positions_key={self.in_keys[0]})"
+        return f"{type(self).__name__}(task={self.task!r}, in_keys={self.in_keys})"

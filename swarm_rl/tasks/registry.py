@@ -1,0 +1,97 @@
+"""The registry of tasks, and what is built from a task's name: its env and its policies.
+
+The package's tasks register themselves on import (:mod:`swarm_rl.tasks`); another package
+adds one with :func:`register`, or by an entry point in the group ``swarm_rl.tasks`` whose
+object is a :class:`~swarm_rl.tasks.base.Task` (loaded the first time a name is looked up),
+after which every command accepts it. Worker processes (``--workers``, ``collector.workers``)
+start fresh interpreters: they see the package's tasks and the entry points, not a task
+registered at run time in the parent.
+"""
+
+from __future__ import annotations
+
+import inspect
+from functools import partial
+from importlib.metadata import entry_points
+
+from swarm_rl import keys
+from swarm_rl.envs import SwarmEnv
+from swarm_rl.experts.policies import LawPolicy
+from swarm_rl.tasks.base import Task
+
+ENTRY_POINT_GROUP = "swarm_rl.tasks"
+_TASKS: dict[str, Task] = {}
+_plugins_loaded = False
+
+
+def register(task: Task, *, replace: bool = False) -> Task:
+    """Add ``task`` to the registry (``replace``: over one of the same name)."""
+    if not isinstance(task, Task):
+        raise TypeError(f"register() takes a Task, got {type(task).__name__}")
+    if task.name in _TASKS and not replace and _TASKS[task.name] is not task:
+        raise ValueError(f"a task named {task.name!r} is already registered")
+    _TASKS[task.name] = task
+    return task
+
+
+def unregister(name: str) -> None:
+    """Remove a registered task (a test's, say); a ValueError lists the registered ones."""
+    get_task(name)
+    del _TASKS[name]
+
+
+def _load_plugins() -> None:
+    global _plugins_loaded
+    if _plugins_loaded:
+        return
+    _plugins_loaded = True
+    for point in entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            task = point.load()
+        except Exception as error:  # a broken plugin names itself, and the others still load
+            raise ValueError(f"task entry point {point.name!r} ({point.value}) failed to load: {error}") from None
+        register(task, replace=True)
+
+
+def task_names() -> list[str]:
+    """Every registered task's name, in registration order."""
+    _load_plugins()
+    return list(_TASKS)
+
+
+def get_task(name: str) -> Task:
+    """The registered task of that name; a ValueError lists the valid ones."""
+    if name not in _TASKS:
+        _load_plugins()
+    if name not in _TASKS:
+        raise ValueError(f"task must be one of {', '.join(_TASKS)}, got {name!r}")
+    return _TASKS[name]
+
+
+def make_env(task: str, **kwargs) -> SwarmEnv:
+    """Build the environment of a registered task by name."""
+    return get_task(task).env(**kwargs)
+
+
+def option_names(task: str) -> set[str]:
+    """Every keyword argument the task's environment takes (its own and :class:`SwarmEnv`'s)."""
+    names = set()
+    for cls in get_task(task).env.__mro__:
+        if issubclass(cls, SwarmEnv):
+            names |= set(inspect.signature(cls.__init__).parameters)
+    return names - {"self", "kwargs"}
+
+
+def make_policy(name: str, env) -> LawPolicy:
+    """The named control law of ``env``'s task (``env.task``), acting with its action
+    centres; on an env with the sparse layout (``env.sparse``) the laws read the neighbour
+    lists instead of the adjacency."""
+    available = get_task(env.task).policies
+    if name not in available:
+        raise ValueError(f"unknown policy {name!r} for task {env.task!r}; available: {', '.join(available)}")
+    spec = available[name]
+    in_keys = spec.in_keys
+    if getattr(env, "sparse", False):
+        in_keys = tuple(keys.NEIGHBOURS if key == keys.ADJACENCY else key for key in in_keys)
+    law = partial(spec.law, **{param: getattr(env, param) for param in spec.params}) if spec.params else spec.law
+    return LawPolicy(law, in_keys, centres=env.action_centres, name=name, optional_keys=spec.optional_keys)

@@ -1,0 +1,126 @@
+"""The scaffold both trainers share, built once per run.
+
+A trainer (``dagger.py``, ``finetune_ppo.py``) reads top to bottom: it starts a :class:`Run`
+(derived values, the training env, a resumed checkpoint), builds its networks, loss and
+optimizer, and writes its own loop over ``run.batches(...)``; the run keeps the parts that
+do not depend on the algorithm: the collector, resuming, the checkpoint, logging and the
+periodic and final evaluations.
+
+    run = Run.start(cfg, resume=resume, expert_labels=True)
+    net = ...; optimizer = ...
+    collection = run.collection(policy, inflow_shape=net.inflow_shape)
+    start = run.restore(net, optimizer)
+    for iteration in run.batches(net, start, desc="dagger"):
+        batch = collection.batch(iteration)
+        ...
+        run.end_of_batch(iteration + 1, metrics, save=lambda i, m: run.save(i, m, net, optimizer))
+    rows = run.finish(collection)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tqdm.auto import tqdm
+
+from swarm_rl.io import checkpoint as ckpt
+from swarm_rl.tasks import make_env
+from swarm_rl.trainers.collect import make_collection, resolve_workers
+from swarm_rl.trainers.config import training_params, training_starts
+from swarm_rl.trainers.loop import end_of_batch, final_evaluation, log_baselines, make_logger, policy_evaluator
+
+
+@dataclass
+class Run:
+    """One training run's setting (see the module docstring); build it with :meth:`start`."""
+
+    cfg: DictConfig
+    device: torch.device
+    out_dir: Path
+    state: dict | None  # the checkpoint resumed from, or None
+    workers: int  # collection processes
+    env_kwargs: dict  # what every collection worker builds its env with
+    env: Any  # the training env (the collector's, or the template of its workers')
+    progress: bool = True
+    history: list[dict] = field(default_factory=list)
+    logger: Any = None
+    evaluate_policies: Callable | None = None
+    bar: Any = None
+
+    @classmethod
+    def start(cls, cfg: DictConfig, *, resume: bool, expert_labels: bool, progress: bool = True) -> Run:
+        """Threads, device, the run folder, the checkpoint to resume (``resume``), the seed of
+        the networks' initial weights, the collection workers and the training env."""
+        torch.set_num_threads(cfg.train.threads)
+        device = torch.device(cfg.device)  # validated by load_config
+        out_dir = Path(cfg.logger.out_dir)
+        state = ckpt.load(out_dir / "checkpoint.pt") if resume else None
+        torch.manual_seed(cfg.seed)
+        workers = resolve_workers(cfg.collector.workers, num_envs=cfg.env.num_envs,
+                                  resumed=state.get("workers", 1) if state is not None else None)
+        env_kwargs = {"expert_labels": expert_labels, **training_starts(cfg), **training_params(cfg)}
+        env = make_env(cfg.task, num_agents=cfg.env.num_agents, batch_size=[cfg.env.num_envs], seed=cfg.seed,
+                       device=device, **env_kwargs)
+        return cls(cfg=cfg, device=device, out_dir=out_dir, state=state, workers=workers, env_kwargs=env_kwargs,
+                   env=env, progress=progress)
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.out_dir / "checkpoint.pt"
+
+    def collection(self, policy, *, inflow_shape) -> Any:
+        """The run's collector (one process, ``collector.workers`` processes or Ray actors)."""
+        c = self.cfg.collector
+        return make_collection(base_env=self.env, env_kwargs=self.env_kwargs, inflow_shape=inflow_shape,
+                               policy=policy, steps=c.steps_per_batch, seed=self.cfg.seed, workers=self.workers,
+                               backend=c.backend, ray_address=c.ray_address, threads=self.cfg.train.threads,
+                               device=self.device)
+
+    def restore(self, net, optimizer, modules: Mapping[str, torch.nn.Module] | None = None) -> int:
+        """Load the resumed checkpoint into ``net``, ``optimizer``, ``modules`` (by checkpoint
+        field) and the env's generators; the number of batches already run (0 when new)."""
+        state = self.state
+        if state is None:
+            return 0
+        ckpt.check_resumable(state, net, task=self.cfg.task, num_bins=self.env.num_bins,
+                             obs_dim=self.env.observation_dim)
+        net.load_state_dict(state["state_dict"])
+        for name, module in (modules or {}).items():
+            module.load_state_dict(state[name])
+        optimizer.load_state_dict(state["optimizer"])
+        ckpt.restore_rng(state, self.env)
+        return state["iteration"]
+
+    def save(self, iteration: int, metrics: dict, net, optimizer, **extra) -> None:
+        """The resumable checkpoint after ``iteration`` batches (atomic): the policy file's
+        fields, the optimizer, the env's generators, the workers, and the trainer's ``extra``."""
+        payload = ckpt.policy_payload(task=self.cfg.task, net=net, env_params=self.env.geometry.as_dict(),
+                                      config=OmegaConf.to_container(self.cfg))
+        payload.update(iteration=iteration, metrics=metrics, optimizer=optimizer.state_dict(), **extra,
+                       rng=ckpt.rng_state(self.env), workers=self.workers)
+        ckpt.save_atomic(payload, self.checkpoint_path)
+
+    def batches(self, net, start: int, *, desc: str) -> Iterator[int]:
+        """The batch indices ``start .. train.iterations - 1`` under a progress bar
+        (``self.bar``), after the logger and the baselines' evaluation (at the first batch)."""
+        self.logger = make_logger(self.cfg, self.out_dir)
+        self.evaluate_policies = policy_evaluator(self.cfg, net)
+        log_baselines(self.cfg, self.evaluate_policies, self.logger, start)
+        total = self.cfg.train.iterations
+        self.bar = tqdm(range(start, total), initial=start, total=total, desc=desc, disable=not self.progress)
+        yield from self.bar
+
+    def end_of_batch(self, done: int, metrics: dict, *, save: Callable[[int, dict], None]) -> None:
+        """Periodic evaluation, logging and checkpoint after ``done`` batches."""
+        end_of_batch(self.cfg, done, metrics, logger=self.logger, history=self.history,
+                     evaluate_policies=self.evaluate_policies, save=save)
+
+    def finish(self, collection) -> list[dict]:
+        """Stop the collector; the final table, its files and ``policy.pt``."""
+        collection.shutdown()
+        return final_evaluation(self.cfg, self.evaluate_policies, self.checkpoint_path, self.out_dir)
