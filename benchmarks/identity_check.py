@@ -8,7 +8,8 @@ files (every entry must be equal):
     python benchmarks/identity_check.py --compare old.json new.json
 
 Fingerprints (SHA-256 of the tensors' bytes): seeded rollouts of every task's env under
-random actions on both graph layouts (observations, graphs, labels, rewards, states),
+random actions on both graph layouts (observations, graphs, labels, rewards, states) and
+the ``ExpertLabels`` transform's labels of the same states,
 training runs of a few batches (DAgger and PPO) per task, and the shipped checkpoints'
 evaluation tables. The command line of the package is called as a user would.
 """
@@ -42,10 +43,13 @@ def rollouts() -> dict:
         from swarm_rl.tasks import make_env
     except ImportError:  # the version before the task registry
         from swarm_rl.envs import make_env
+    from swarm_rl.transforms import ExpertLabels
+
     out = {}
     for task in TASKS:
         for layout in ("dense", "sparse"):
             env = make_env(task, num_agents=7, batch_size=[3], seed=0, neighbours=layout, horizon=15)
+            labels = ExpertLabels(task=task)
             g = torch.Generator().manual_seed(1)
             td = env.reset()
             steps = []
@@ -53,6 +57,8 @@ def rollouts() -> dict:
                 td["agents", "action"] = torch.randint(env.num_bins, (3, 7), generator=g)
                 td = env.step(td)
                 steps.append(_digest(td["next"]))
+                if layout == "dense":  # the transform's (cold) labels of the same states
+                    steps.append(_digest(labels._call(td["next"].clone()).select(("agents", "expert_action"))))
                 td = env.step_mdp(td)
                 if td["done"].any():
                     td = env.reset(td)

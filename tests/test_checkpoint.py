@@ -10,6 +10,7 @@ import torch
 
 from swarm_rl import numerics
 from swarm_rl.cli import main
+from swarm_rl.core.records import BinGeometry
 from swarm_rl.io import checkpoint as ckpt
 from swarm_rl.trainers.config import load_config
 from swarm_rl.trainers.dagger import train
@@ -182,3 +183,19 @@ def test_a_folder_or_an_unreadable_file_is_named(tmp_path):
         locked.chmod(0)
         with pytest.raises(ValueError, match="permission denied"):
             ckpt.load(locked)
+
+
+def test_a_policy_in_an_env_of_another_bin_geometry_is_a_clear_error(capsys, tmp_path):
+    args = ["evaluate", "--policies", str(SHIPPED), "--agents", "4", "--trials", "1", "--workers", "1",
+            "--out", str(tmp_path), "--no-progress"]
+    assert main([*args, "--env", "r_in=0.3"]) == 2
+    err = _one_line_error(capsys)
+    assert "BinGeometry(d_lim=1.0, r_in=0.2, num_sectors=8)" in err and "r_in=0.3" in err
+
+
+def test_a_checkpoint_with_a_bad_geometry_is_named(tmp_path):
+    payload = ckpt.load(SHIPPED)
+    payload["env_params"] = {**payload["env_params"], "r_in": 2.0}
+    with pytest.raises(ValueError, match=r"checkpoint env_params: r_in must lie in \(0, d_lim\)"):
+        ckpt.check_compatible(payload, task="rendezvous", num_bins=9, obs_dim=9,
+                              geometry=BinGeometry())

@@ -16,7 +16,7 @@ def load_learned_policy(path: str | Path, env, *, comm_size: int | None = None, 
 
     payload = load(path, require=POLICY_FIELDS)
     check_compatible(payload, task=env.task, num_bins=env.num_bins, obs_dim=env.observation_dim,
-                     comm_size=comm_size)
+                     comm_size=comm_size, geometry=env.geometry)
     return make_actor(build_net(payload).to(env.device), channel=channel)
 
 

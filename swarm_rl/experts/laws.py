@@ -62,7 +62,7 @@ def _towards(positions: torch.Tensor, targets: torch.Tensor, assigned: torch.Ten
     return nearest_action(goal - positions, centres)
 
 
-def _local_view(positions: torch.Tensor, graph: torch.Tensor, relative: torch.Tensor | None):
+def local_view(positions: torch.Tensor, graph: torch.Tensor, relative: torch.Tensor | None):
     """What each agent sees: relative positions [*B, K, N, 2] (the measured ones when
     given, e.g. noisy) and a mask [*B, K, N] of self + neighbours.
 
@@ -83,14 +83,31 @@ def _local_view(positions: torch.Tensor, graph: torch.Tensor, relative: torch.Te
 def _local_view_of_lists(positions: torch.Tensor, neighbours: torch.Tensor, relative: torch.Tensor | None):
     if relative is not None:
         raise ValueError("measured offsets (relative) need the dense adjacency, not neighbour lists")
-    k = positions.shape[-2]
+    seen = _seen_indices(neighbours)  # [*B, K, D + 1]
+    return _gather_seen(positions, seen) - positions.unsqueeze(-2), seen < positions.shape[-2]
+
+
+def _seen_indices(neighbours: torch.Tensor) -> torch.Tensor:
+    """Neighbour lists [*B, K, D] -> [*B, K, D + 1]: each agent filed among its neighbours,
+    ascending (padding ``K`` last)."""
+    k = neighbours.shape[-2]
     own = torch.arange(k, device=neighbours.device).expand(*neighbours.shape[:-1]).unsqueeze(-1)
-    seen = torch.cat([neighbours, own], dim=-1).sort(-1).values  # [*B, K, D + 1] ascending, K last
-    padded = torch.cat([positions, positions.new_zeros(*positions.shape[:-2], 1, 2)], dim=-2)  # [*B, K + 1, 2]
-    flat = seen.flatten(-2)  # [*B, K (D + 1)]
-    x = padded[..., 0].gather(-1, flat).view(seen.shape) - positions[..., 0].unsqueeze(-1)
-    y = padded[..., 1].gather(-1, flat).view(seen.shape) - positions[..., 1].unsqueeze(-1)
-    return torch.stack([x, y], dim=-1), seen < k
+    return torch.cat([neighbours, own], dim=-1).sort(-1).values
+
+
+def _gather_seen(values: torch.Tensor, seen: torch.Tensor) -> torch.Tensor:
+    """values [*B, K, C] of the agents at indices seen [*B, K, N] (``K``: zeros) -> [*B, K, N, C]."""
+    padded = torch.cat([values, values.new_zeros(*values.shape[:-2], 1, values.shape[-1])], dim=-2)  # [*B, K + 1, C]
+    flat = seen.flatten(-2)  # [*B, K N]
+    return torch.stack([padded[..., c].gather(-1, flat).view(seen.shape) for c in range(values.shape[-1])], dim=-1)
+
+
+def seen_values(values: torch.Tensor, graph: torch.Tensor) -> torch.Tensor:
+    """A per-agent quantity (velocities, say) of self + neighbours, in :func:`local_view`'s
+    order: values [*B, K, C], graph as there -> [*B, K, N, C] (mask: ``local_view``'s)."""
+    if graph.dtype == torch.bool:
+        return values.unsqueeze(-3).expand(*values.shape[:-2], values.shape[-2], *values.shape[-2:])
+    return _gather_seen(values, _seen_indices(graph))
 
 
 def circumcenter_law(
@@ -106,7 +123,7 @@ def circumcenter_law(
     centres [P, 2] -> [*B, K]; ``relative`` [*B, K, K, 2]: measured offsets of ``j`` from
     ``i`` to use instead of the exact ones (observation noise, dense adjacency only).
     """
-    relative, seen = _local_view(positions, adjacency, relative)
+    relative, seen = local_view(positions, adjacency, relative)
     centre, _ = smallest_enclosing_circle(relative, seen)  # [*B, K, 2], agent frame
     return nearest_action(centre, centres)
 
@@ -124,7 +141,7 @@ def averaging_law(
     centres [P, 2] -> [*B, K]; ``relative`` as in :func:`circumcenter_law`. The two layouts
     sum in a different order: their means agree to rounding.
     """
-    relative, seen = _local_view(positions, adjacency, relative)
+    relative, seen = local_view(positions, adjacency, relative)
     weights = seen.to(relative.dtype).unsqueeze(-1)
     mean = (relative * weights).sum(-2) / weights.sum(-2)
     return nearest_action(mean, centres)

@@ -126,5 +126,5 @@ def vmas_policy(checkpoint: str | Path, *, geometry: BinGeometry = BinGeometry()
 
     payload = load(checkpoint, require=POLICY_FIELDS)
     p = geometry.num_bins
-    check_compatible(payload, task="rendezvous", num_bins=p, obs_dim=p)
+    check_compatible(payload, task="rendezvous", num_bins=p, obs_dim=p, geometry=geometry)
     return make_actor(build_net(payload), observation_key=BIN_COUNTS)

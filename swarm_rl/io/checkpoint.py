@@ -23,6 +23,7 @@ from pathlib import Path
 import torch
 
 from swarm_rl import numerics
+from swarm_rl.core.records import BinGeometry
 from swarm_rl.modules.policy import DistributedPolicyNet
 
 FORMAT = "swarm-rl/2"  # 2: the replay buffer is packed (replay.py); 1: every step's messages
@@ -135,8 +136,15 @@ def export_policy(checkpoint: dict, path: str | Path) -> Path:
     return save_atomic({k: checkpoint[k] for k in keep if k in checkpoint}, path)
 
 
-def check_compatible(payload: dict, *, task: str, num_bins: int, obs_dim: int, comm_size: int | None = None) -> None:
-    """Raise a ValueError naming the first mismatch between a checkpoint and its use."""
+def check_compatible(payload: dict, *, task: str, num_bins: int, obs_dim: int, comm_size: int | None = None,
+                     geometry: BinGeometry | None = None) -> None:
+    """Raise a ValueError naming the first mismatch between a checkpoint and its use; with
+    ``geometry``, also a bin geometry other than the one the policy was trained on (the
+    same bin counts would mean other things)."""
+    if geometry is not None:
+        trained = BinGeometry.from_mapping(payload["env_params"], source="checkpoint env_params")
+        if trained != geometry:
+            raise ValueError(f"checkpoint was trained with {trained}, but the env has {geometry}")
     net = payload["net"]
     expected = {"task": task, "num_bins": num_bins, "obs_dim": obs_dim}
     if comm_size is not None:

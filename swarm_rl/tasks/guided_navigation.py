@@ -39,7 +39,7 @@ from swarm_rl.core.neighbours import neighbour_view
 from swarm_rl.envs._base import SwarmEnv
 from swarm_rl.envs.checks import non_negative, positive
 from swarm_rl.envs.starts import check_patch_of, check_start, sample_swarm
-from swarm_rl.experts.laws import _local_view, averaging_law
+from swarm_rl.experts.laws import averaging_law, local_view, seen_values
 from swarm_rl.experts.shield import link_keeping_actions
 from swarm_rl.tasks.base import CONFIG_DIR, LawSpec, Task
 
@@ -87,19 +87,11 @@ def flocking_law(positions: torch.Tensor, velocities: torch.Tensor, graph: torch
     positions, velocities [*B, K, 2], graph [*B, K, K] bool or [*B, K, D], goal [*B, 2],
     informed [*B, K] bool, centres [P, 2] -> [*B, K]
     """
-    relative, seen = _local_view(positions, graph, None)  # [*B, K, N, 2], [*B, K, N]
+    relative, seen = local_view(positions, graph, None)  # [*B, K, N, 2], [*B, K, N]
     weights = seen.to(relative.dtype).unsqueeze(-1)
     count = weights.sum(-2)  # [*B, K, 1]
     cohesion = (relative * weights).sum(-2) / count
-    if graph.dtype == torch.bool:
-        neighbour_v = velocities.unsqueeze(-3).expand(*relative.shape)  # [*B, K, K, 2], column j = v_j
-    else:  # the lists (and the agent itself), padded with a zero velocity, in _local_view's order
-        own = torch.arange(graph.shape[-2], device=graph.device).expand(*graph.shape[:-1]).unsqueeze(-1)
-        seen_index = torch.cat([graph, own], dim=-1).sort(-1).values  # [*B, K, D + 1]
-        padded = torch.cat([velocities, velocities.new_zeros(*velocities.shape[:-2], 1, 2)], dim=-2)
-        flat = seen_index.flatten(-2)
-        neighbour_v = torch.stack([padded[..., c].gather(-1, flat).view(seen_index.shape) for c in (0, 1)], -1)
-    alignment = (neighbour_v * weights).sum(-2) / count  # [*B, K, 2]
+    alignment = (seen_values(velocities, graph) * weights).sum(-2) / count  # [*B, K, 2]
     towards = goal.unsqueeze(-2) - positions
     ring = centres.norm(dim=-1).max()
     pull = towards * (ring / towards.norm(dim=-1, keepdim=True).clamp_min(1e-9)).clamp(max=1.0)  # at most a ring step

@@ -47,7 +47,8 @@ def build_networks(cfg: DictConfig, env) -> tuple[DistributedPolicyNet, Distribu
                                    comm_size=cfg.comm_size, **cfg.model)
         return net.to(env.device), None
     payload = ckpt.load(cfg.init, require=ckpt.POLICY_FIELDS)
-    ckpt.check_compatible(payload, task=cfg.task, num_bins=env.num_bins, obs_dim=env.observation_dim)
+    ckpt.check_compatible(payload, task=cfg.task, num_bins=env.num_bins, obs_dim=env.observation_dim,
+                          geometry=env.geometry)
     net = ckpt.build_net(payload).train()
     with open_dict(cfg):
         cfg.comm_size = net.comm_size

@@ -4,7 +4,8 @@ A trainer (``dagger.py``, ``finetune_ppo.py``) reads top to bottom: it starts a 
 (derived values, the training env, a resumed checkpoint), builds its networks, loss and
 optimizer, and writes its own loop over ``run.batches(...)``; the run keeps the parts that
 do not depend on the algorithm: the collector, resuming, the checkpoint, logging and the
-periodic and final evaluations.
+periodic and final evaluations. It is the one place that reads the config's ``eval``,
+``logger`` and ``collector`` sections; the helpers it calls take plain values.
 
     run = Run.start(cfg, resume=resume, expert_labels=True)
     net = ...; optimizer = ...
@@ -28,11 +29,14 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
+from swarm_rl.evaluation import evaluate, format_table, write_results
+from swarm_rl.evaluation.policies import SHIELD_PREFIX
 from swarm_rl.io import checkpoint as ckpt
+from swarm_rl.parallel import available_cpus
 from swarm_rl.tasks import make_env
 from swarm_rl.trainers.collect import make_collection, resolve_workers
 from swarm_rl.trainers.config import training_params, training_starts
-from swarm_rl.trainers.loop import end_of_batch, final_evaluation, log_baselines, make_logger, policy_evaluator
+from swarm_rl.trainers.loop import LearnedOrNamed, eval_metrics, log_metrics, make_logger, resident_mib
 
 
 @dataclass
@@ -49,7 +53,7 @@ class Run:
     progress: bool = True
     history: list[dict] = field(default_factory=list)
     logger: Any = None
-    evaluate_policies: Callable | None = None
+    net: Any = None  # the network being trained ("learned" in evaluations), set by batches()
     bar: Any = None
 
     @classmethod
@@ -105,22 +109,52 @@ class Run:
                        rng=ckpt.rng_state(self.env), workers=self.workers)
         ckpt.save_atomic(payload, self.checkpoint_path)
 
+    def evaluate(self, agents: list[int], trials: int, policies: list[str], workers: int = 1) -> list[dict]:
+        """Rows of ``policies`` (the trained network is ``"learned"``) on the run's evaluation
+        states (``eval.seed``), ``workers`` processes side by side (the rows do not depend on it)."""
+        cfg = self.cfg
+        self.net.eval()
+        rows = evaluate(task=cfg.task, policies=policies, agents=agents, trials=trials, seed=cfg.eval.seed,
+                        env_kwargs=OmegaConf.to_container(cfg.env.params), make_policy=LearnedOrNamed(self.net),
+                        workers=workers, device=cfg.device, progress=False)
+        self.net.train()
+        return rows
+
     def batches(self, net, start: int, *, desc: str) -> Iterator[int]:
         """The batch indices ``start .. train.iterations - 1`` under a progress bar
-        (``self.bar``), after the logger and the baselines' evaluation (at the first batch)."""
-        self.logger = make_logger(self.cfg, self.out_dir)
-        self.evaluate_policies = policy_evaluator(self.cfg, net)
-        log_baselines(self.cfg, self.evaluate_policies, self.logger, start)
-        total = self.cfg.train.iterations
+        (``self.bar``), after the logger and the baselines' evaluation (logged at ``start``)."""
+        cfg = self.cfg
+        self.net = net
+        self.logger = make_logger(cfg.logger.backend, self.out_dir)
+        if cfg.eval.interval and cfg.eval.baselines:
+            rows = self.evaluate(list(cfg.eval.agents), cfg.eval.trials, list(cfg.eval.baselines))
+            log_metrics(self.logger, eval_metrics(rows), start)
+        total = cfg.train.iterations
         self.bar = tqdm(range(start, total), initial=start, total=total, desc=desc, disable=not self.progress)
         yield from self.bar
 
     def end_of_batch(self, done: int, metrics: dict, *, save: Callable[[int, dict], None]) -> None:
-        """Periodic evaluation, logging and checkpoint after ``done`` batches."""
-        end_of_batch(self.cfg, done, metrics, logger=self.logger, history=self.history,
-                     evaluate_policies=self.evaluate_policies, save=save)
+        """After ``done`` batches: periodic evaluation, resident memory, logging, periodic checkpoint."""
+        cfg = self.cfg
+        if cfg.eval.interval and (done % cfg.eval.interval == 0 or done == cfg.train.iterations):
+            metrics.update(eval_metrics(self.evaluate(list(cfg.eval.agents), cfg.eval.trials, ["learned"])))
+        metrics["system/rss_mib"] = resident_mib()
+        log_metrics(self.logger, metrics, done)
+        self.history.append(metrics)
+        if done % cfg.logger.checkpoint_interval == 0 or done == cfg.train.iterations:
+            save(done, metrics)
 
     def finish(self, collection) -> list[dict]:
-        """Stop the collector; the final table, its files and ``policy.pt``."""
+        """Stop the collector; the final table (baselines and the learned policy, on
+        ``eval.workers`` processes; the periodic evaluations stay in this process, too small
+        to pay for starting workers), its files and ``policy.pt``."""
         collection.shutdown()
-        return final_evaluation(self.cfg, self.evaluate_policies, self.checkpoint_path, self.out_dir)
+        cfg = self.cfg
+        workers = available_cpus() if cfg.eval.workers == "auto" else cfg.eval.workers
+        policies = [*cfg.eval.baselines, "learned", *([f"{SHIELD_PREFIX}learned"] if cfg.eval.shield else [])]
+        rows = self.evaluate(list(cfg.eval.final_agents), cfg.eval.final_trials, policies, workers=workers)
+        write_results(rows, self.out_dir / "eval")
+        ckpt.export_policy(ckpt.load(self.checkpoint_path), self.out_dir / "policy.pt")
+        print(format_table(rows))
+        print(f"wrote {self.checkpoint_path}, {self.out_dir / 'policy.pt'} and {self.out_dir / 'eval'}")
+        return rows

@@ -1,0 +1,104 @@
+"""The task registry: every command takes every registered task, and nothing outside the
+task files tests a task's name."""
+
+from __future__ import annotations
+
+import ast
+import json
+from pathlib import Path
+
+import pytest
+
+from swarm_rl.cli import main
+from swarm_rl.tasks import ENV_FAULTS, LawSpec, Task, get_task, make_env, task_names
+from swarm_rl.tasks.rendezvous import TASK as RENDEZVOUS
+
+PACKAGE = Path(__file__).resolve().parents[1] / "swarm_rl"
+TINY = ["env.num_agents=4", "env.num_envs=2", "collector.steps_per_batch=6", "loss.segment_length=3",
+        "model.hidden=[8]", "comm_size=2", "train.iterations=2", "eval.interval=0", "eval.final_agents=[4]",
+        "eval.final_trials=2", "eval.workers=1", "eval.shield=false", "logger.backend=none", "env.patch_of=0",
+        "buffer.capacity=0"]
+
+
+def test_swarm_rl_tasks_lists_the_three_tasks(capsys):
+    assert main(["tasks"]) == 0
+    assert capsys.readouterr().out.split() == ["rendezvous", "particle_assignment", "guided_navigation"]
+    assert main(["tasks", "--long"]) == 0
+    lines = capsys.readouterr().out.strip().split("\n")
+    assert [line.split("\t")[0] for line in lines] == task_names() and "t_GN" in lines[2]
+
+
+def test_an_unknown_task_is_a_one_line_error_listing_the_tasks(capsys):
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--task", "flocking"])
+    err = capsys.readouterr().err
+    assert "rendezvous, particle_assignment, guided_navigation" in err and "'flocking'" in err
+    with pytest.raises(ValueError, match="task must be one of"):
+        get_task("flocking")
+
+
+@pytest.mark.parametrize("task", task_names())
+def test_every_command_runs_on_every_task(task, tmp_path, capsys):
+    run = tmp_path / "run"
+    assert main(["train", f"task={task}", *TINY, f"logger.out_dir={run}", "--no-progress"]) == 0
+    policy = run / "policy.pt"
+    assert main(["evaluate", "--task", task, "--policies", f"centralized,{policy}", "--agents", "4", "--trials", "2",
+                 "--out", str(tmp_path / "eval"), "--workers", "1", "--no-progress"]) == 0
+    rows = json.loads((tmp_path / "eval" / "results.json").read_text())
+    assert {r["task"] for r in rows} == {task} and len(rows) == 2
+    assert main(["render", "--task", task, "--policy", str(policy), "--agents", "4", "--max-steps", "3",
+                 "--out", str(tmp_path / "episode.gif")]) == 0
+    assert (tmp_path / "episode.png").stat().st_size > 0
+    assert main(["export", str(policy), "--out", str(tmp_path / "agent.pt")]) == 0
+    meta = json.loads((tmp_path / "agent.pt.json").read_text())
+    assert meta["task"] == task and meta["observation_blocks"] == list(get_task(task).observation_blocks)
+    assert meta["obs_dim"] == meta["num_bins"] * len(meta["observation_blocks"])
+
+
+@pytest.mark.parametrize("task", task_names())
+def test_each_task_record_matches_its_env(task):
+    record = get_task(task)
+    env = make_env(task, num_agents=5, batch_size=[2], seed=0)
+    assert env.task == task and record.env is type(env)
+    assert env.observation_dim == env.num_bins * len(record.observation_blocks)
+    state = env.reset()["state"]
+    assert set(record.critic_points) <= set(state.keys())
+    assert all(key in env.reset().keys(True) for key in record.landmarks)
+    assert set(record.env_faults) <= set(ENV_FAULTS)
+
+
+def test_a_task_record_is_validated():
+    with pytest.raises(ValueError, match="expert's name"):
+        Task(name="rendezvous", env=RENDEZVOUS.env, expert=RENDEZVOUS.expert,
+             baselines={"centralized": RENDEZVOUS.expert})
+    with pytest.raises(ValueError, match="unknown env_faults"):
+        Task(name="rendezvous", env=RENDEZVOUS.env, expert=RENDEZVOUS.expert,
+             env_faults=frozenset({"agent_failure", "sandstorm"}))
+    with pytest.raises(ValueError, match="supports_failures"):
+        Task(name="rendezvous", env=RENDEZVOUS.env, expert=LawSpec(len, ()), env_faults=frozenset())
+
+
+def _task_name_tests(path: Path, names: set[str]) -> list[str]:
+    """``x == "rendezvous"``, ``x in ("rendezvous", ...)`` and the like in one file."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if not isinstance(node, ast.Compare):
+            continue
+        for side in [node.left, *node.comparators]:
+            values = side.elts if isinstance(side, (ast.Tuple, ast.List, ast.Set)) else [side]
+            if any(isinstance(v, ast.Constant) and v.value in names for v in values):
+                found.append(f"{path}:{node.lineno}")
+    return found
+
+
+def test_no_task_name_is_tested_outside_the_task_files():
+    names = set(task_names())
+    offenders = [hit for path in PACKAGE.rglob("*.py") if path.parent.name != "tasks"
+                 for hit in _task_name_tests(path, names)]
+    assert not offenders, "task-name tests outside swarm_rl/tasks: " + ", ".join(offenders)
+
+
+def test_the_scan_finds_a_planted_task_name_test(tmp_path):
+    planted = tmp_path / "planted.py"
+    planted.write_text('def f(task):\n    return task == "particle_assignment" or task in ("rendezvous",)\n')
+    assert len(_task_name_tests(planted, set(task_names()))) == 2
