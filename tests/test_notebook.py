@@ -7,7 +7,7 @@ from nbclient import NotebookClient
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOK = ROOT / "notebooks" / "evaluation.ipynb"
-TINY = {"TRIALS": 2, "AGENTS": [6, 7], "PA_AGENTS": [3], "RENDER_AGENTS": 6}
+TINY = {"TRIALS": 2, "AGENTS": [6, 7], "PA_AGENTS": [3], "GN_AGENTS": [5], "RENDER_AGENTS": 6}
 
 
 def _parameters_cell(nb) -> int:
@@ -41,11 +41,13 @@ def test_notebook_executes_with_tiny_sizes_and_shows_tables_plots_and_an_animati
     NotebookClient(nb, timeout=50, kernel_name="python3",
                    resources={"metadata": {"path": str(NOTEBOOK.parent)}}).execute()  # raises on a failing cell
     tables = [o["data"]["text/markdown"] for o in _outputs(nb, "text/markdown")]
-    for policy in ("centralized", "circumcenter", "learned n=25", "learned n=0", "learned PA n=25"):
+    for policy in ("centralized", "circumcenter", "learned n=25", "learned n=0", "learned PA n=25", "flocking",
+                   "learned GN n=25"):
         assert any(f"| {policy} |" in t for t in tables), policy
     rendezvous = next(t for t in tables if "| rendezvous | circumcenter |" in t)
     assert rendezvous.count("\n| rendezvous |") == 4 * len(TINY["AGENTS"])
-    assert len(_outputs(nb, "image/png")) >= 3  # two results plots and the episode's frames
+    assert len(_outputs(nb, "image/png")) >= 4  # three results plots and the episode's frames
     assert len(_outputs(nb, "image/gif")) == 1
     printed = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.outputs)
     assert "K = 7: learned n=25 converges in" in printed and "K = 3: learned" in printed
+    assert "K = 5: CR centralized" in printed and "best of those without the goal" in printed

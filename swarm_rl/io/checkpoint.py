@@ -141,10 +141,6 @@ def check_compatible(payload: dict, *, task: str, num_bins: int, obs_dim: int, c
     """Raise a ValueError naming the first mismatch between a checkpoint and its use; with
     ``geometry``, also a bin geometry other than the one the policy was trained on (the
     same bin counts would mean other things)."""
-    if geometry is not None:
-        trained = BinGeometry.from_mapping(payload["env_params"], source="checkpoint env_params")
-        if trained != geometry:
-            raise ValueError(f"checkpoint was trained with {trained}, but the env has {geometry}")
     net = payload["net"]
     expected = {"task": task, "num_bins": num_bins, "obs_dim": obs_dim}
     if comm_size is not None:
@@ -153,6 +149,10 @@ def check_compatible(payload: dict, *, task: str, num_bins: int, obs_dim: int, c
     for name, value in expected.items():
         if found[name] != value:
             raise ValueError(f"checkpoint was made for {name}={found[name]!r}, but {name}={value!r} is needed")
+    if geometry is not None:
+        trained = BinGeometry.from_mapping(payload["env_params"], source="checkpoint env_params")
+        if trained != geometry:
+            raise ValueError(f"checkpoint was trained with {trained}, but the env has {geometry}")
 
 
 def check_resumable(state: dict, net: DistributedPolicyNet, *, task: str, num_bins: int, obs_dim: int) -> None:
