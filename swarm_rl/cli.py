@@ -150,6 +150,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="folder of the communication sweep's policy files (default checkpoints/sweep)")
     rp.add_argument("--jobs", type=int, default=1,
                     help="processes that train missing sweep policies at once (default 1)")
+    rp.add_argument("--task", type=_task, default=None,
+                    help="also (or, without --sections, only) the table of this registered task: its expert, "
+                         "baselines and the --policy files, in DIR/task_<NAME>/")
+    rp.add_argument("--policy", action="append", default=[], metavar="LABEL=FILE",
+                    help="a learned policy of the --task table, e.g. --policy learned=runs/x/policy.pt (repeatable)")
     rp.add_argument("--seed", type=int, default=1000, help="seed of the evaluation initial states")
     rp.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     rp.add_argument("--workers", type=_workers, default="auto", metavar="N",
@@ -257,6 +262,14 @@ def _reproduce(args) -> None:
                         command="swarm-rl " + " ".join(sys.argv[1:] if args.argv is None else args.argv))
     if args.sweep_dir is not None:
         settings.sweep_dir = args.sweep_dir
+    settings.task = args.task
+    for item in args.policy:
+        label, sep, path = item.partition("=")
+        if not sep or not label or not path:
+            raise ValueError(f"--policy must look like LABEL=FILE, got {item!r}")
+        if label in settings.policies:
+            raise ValueError(f"--policy label {label!r} given twice")
+        settings.policies[label] = Path(path)
     print(f"wrote {reproduce(args.out, sections=args.sections, settings=settings)}")
 
 

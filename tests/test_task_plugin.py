@@ -16,6 +16,7 @@ from swarm_rl.core.geometry import nearest_action, radial_bins, visible_bins
 from swarm_rl.envs import SwarmEnv
 from swarm_rl.envs.starts import sample_disc
 from swarm_rl.evaluation import evaluate
+from swarm_rl.reproduce import Settings, reproduce
 from swarm_rl.tasks import LawSpec, Task, get_task, register, task_names, unregister
 from swarm_rl.trainers import train
 from swarm_rl.trainers.config import load_config
@@ -90,6 +91,11 @@ def test_the_fourth_task_trains_with_dagger_and_evaluates(homing, tmp_path):
     assert [r["num_agents"] for r in expert] == [4, 6]
     assert all(r["convergence_rate"] == 100.0 for r in expert)
     assert {r["policy"] for r in rows} == {"centralized", str(tmp_path / "policy.pt")}
+    report = reproduce(tmp_path / "report", settings=Settings(quick=True, progress=False, task="homing",
+                                                              policies={"learned": tmp_path / "policy.pt"}))
+    text = report.read_text()
+    assert "## Task homing" in text and "| K | trials | centralized | learned |" in text
+    assert (tmp_path / "report" / "task_homing" / "performance.png").is_file()
 
 
 def test_a_task_record_rejects_an_env_of_another_task():

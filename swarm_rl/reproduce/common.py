@@ -29,6 +29,8 @@ class Settings:
         checkpoints: label -> shipped policy file.
         command: the command line that produced the run (recorded in the section files).
         workers: processes each evaluation runs its cells on (results identical to 1).
+        task: a registered task for the generic task section (:mod:`~swarm_rl.reproduce.task_table`).
+        policies: label -> policy file of that section's learned policies.
     """
 
     quick: bool = False
@@ -44,6 +46,8 @@ class Settings:
     })
     command: str = ""
     workers: int = 1
+    task: str | None = None
+    policies: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -106,6 +110,14 @@ def cell(rows: list[dict], policy: str, k: int) -> dict:
         if r["policy"] == policy and r["num_agents"] == k:
             return r
     raise KeyError(f"no row for policy {policy!r} at K = {k}")
+
+
+def beats(rows: list[dict], a: str, b: str, k: int) -> bool:
+    """``a`` beats ``b`` at ``K``: a higher CR, or the same CR and a shorter mean time."""
+    ra, rb = cell(rows, a, k), cell(rows, b, k)
+    if ra["convergence_rate"] != rb["convergence_rate"]:
+        return ra["convergence_rate"] > rb["convergence_rate"]
+    return ra["convergence_rate"] > 0 and ra["mean_time"] < rb["mean_time"]
 
 
 def fmt_cell(r: dict) -> str:

@@ -18,7 +18,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from swarm_rl import keys
 from swarm_rl.evaluation.policies import resolve_policy
-from swarm_rl.reproduce.common import Settings, cell, checkpoint_info, evaluate_labelled, markdown_table
+from swarm_rl.reproduce.common import Settings, beats, cell, checkpoint_info, evaluate_labelled, markdown_table
 from swarm_rl.reproduce.figures import plot_with_intervals, save
 from swarm_rl.tasks import make_env
 
@@ -32,14 +32,6 @@ FULL_TRIALS = {10: 50, 20: 50, 50: 50, 100: 50}
 QUICK_TRIALS = {10: 3, 20: 3}
 INTENT_K, INTENT_SWARMS, INTENT_STEPS, PERMUTATIONS = 50, 16, 60, 1000
 SECTOR = math.pi / 4  # "points to the goal": within 45 degrees, chance 1/4
-
-
-def beats(rows: list[dict], a: str, b: str, k: int) -> bool:
-    """``a`` beats ``b`` at ``K``: a higher CR, or the same CR and a shorter mean time."""
-    ra, rb = cell(rows, a, k), cell(rows, b, k)
-    if ra["convergence_rate"] != rb["convergence_rate"]:
-        return ra["convergence_rate"] > rb["convergence_rate"]
-    return ra["convergence_rate"] > 0 and ra["mean_time"] < rb["mean_time"]
 
 
 @torch.no_grad()

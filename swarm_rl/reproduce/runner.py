@@ -31,19 +31,25 @@ def reproduce(out_dir: str | Path, *, sections: list[str] | None = None, setting
               log=print) -> Path:
     """Run ``sections`` (default: all, in registry order) into ``out_dir``, then write
     ``out_dir/report.md`` from every section file found there."""
-    from swarm_rl.reproduce import SECTIONS
+    from swarm_rl.reproduce import SECTIONS, task_table
     from swarm_rl.reproduce.report import write_report
 
     settings = settings or Settings()
-    names = list(SECTIONS) if sections is None else sections
-    unknown = [n for n in names if n not in SECTIONS]
+    if settings.policies and settings.task is None:
+        raise ValueError("--policy needs --task (the task whose table they join)")
+    modules = dict(SECTIONS)
+    if settings.task is not None:  # the task's table, alone unless sections are named too
+        modules[task_table.section_name(settings.task)] = task_table
+    names = ([task_table.section_name(settings.task)] if settings.task is not None else list(SECTIONS)) \
+        if sections is None else sections
+    unknown = [n for n in names if n not in modules]
     if unknown:
-        raise ValueError(f"unknown reproduce section(s) {unknown}; choose from {list(SECTIONS)}")
+        raise ValueError(f"unknown reproduce section(s) {unknown}; choose from {list(modules)}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     for name in names:
         t0 = time.perf_counter()
-        data = SECTIONS[name].run(out_dir, settings)
+        data = modules[name].run(out_dir, settings)
         data.update(quick=settings.quick, command=settings.command, machine=machine(),
                     finished=datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"))
         write_section(out_dir, name, data)
