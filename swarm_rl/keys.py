@@ -8,7 +8,7 @@ at the root.
 AGENTS = "agents"
 
 # Per-agent entries, shape [*B, K, ...].
-OBSERVATION = (AGENTS, "observation")  # [*B, K, P] bin counts (PA: [*B, K, 3P])
+OBSERVATION = (AGENTS, "observation")  # [*B, K, P] bin counts (PA: [*B, K, 3P]; guided navigation: 2P)
 ACTION = (AGENTS, "action")  # [*B, K] index of the chosen action centre
 EXPERT_ACTION = (AGENTS, "expert_action")  # [*B, K] the centralized expert's label
 EXPERT_TARGET = (AGENTS, "expert_target")  # [*B, K] int64 target of each agent in the expert's assignment
