@@ -82,18 +82,30 @@ class OnboardAgent:
         return visible, radial_bins(relative, r_in=self.meta["r_in"], num_sectors=self.meta["num_sectors"])
 
     def observe(self, neighbours: dict[int, torch.Tensor], targets: torch.Tensor | None = None,
-                covered: torch.Tensor | None = None) -> torch.Tensor:
+                covered: torch.Tensor | None = None, goal: torch.Tensor | None = None) -> torch.Tensor:
         """neighbours {id: relative position [2]}; targets [T, 2] relative, covered [T] bool
-        (particle assignment) -> observation [obs_dim]"""
+        (particle assignment); goal [2] relative, or None for a robot that does not know it
+        (guided navigation) -> observation [obs_dim], block by block as the metadata lists them"""
         ids = sorted(neighbours)
         relative = torch.stack([neighbours[j] for j in ids]) if ids else torch.zeros(0, 2)
         visible, bins = self._binned(relative)
         self.bins = {j: int(b) for j, b, v in zip(ids, bins, visible) if v}
-        blocks = [torch.bincount(bins[visible], minlength=self.p)]
-        if self.meta["task"] == "particle_assignment":
-            seen, target_bins = self._binned(targets)
-            for group in (covered, ~covered):  # covered targets per bin, then uncovered ones
+        blocks = []
+        for block in self.meta["observation_blocks"]:
+            if block == "agents":
+                blocks.append(torch.bincount(bins[visible], minlength=self.p))
+            elif block in ("covered_targets", "uncovered_targets"):
+                seen, target_bins = self._binned(targets)
+                group = covered if block == "covered_targets" else ~covered
                 blocks.append(torch.bincount(target_bins[seen & group], minlength=self.p))
+            elif block == "goal":  # the goal's bin at any distance, one-hot; zeros when unknown
+                one_hot = torch.zeros(self.p, dtype=torch.int64)
+                if goal is not None:
+                    one_hot[radial_bins(goal.view(1, 2), r_in=self.meta["r_in"], num_sectors=self.meta["num_sectors"])] = 1
+                blocks.append(one_hot)
+            else:
+                raise ValueError(f"this example builds the blocks agents, covered_targets, uncovered_targets and goal; "
+                                 f"the program's task {self.meta['task']!r} observes {block!r}")
         return torch.cat(blocks).float()
 
     def observed(self, observation: torch.Tensor, neighbour_bins: torch.Tensor) -> torch.Tensor:
@@ -141,16 +153,19 @@ def demo(program: str) -> None:
 
 
 def swarm_cycle(robots: list[OnboardAgent], positions: torch.Tensor, targets: torch.Tensor | None = None,
-                covered: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                covered: torch.Tensor | None = None, goal: torch.Tensor | None = None,
+                informed: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """One cycle of every robot, the radio delivering each message to its addressee.
 
-    positions [K, 2], targets [T, 2], covered [T] (the world) ->
+    positions [K, 2], targets [T, 2], covered [T], goal [2], informed [K] bool (the world) ->
     observations [K, obs_dim], actions [K], next inflows [K, *inflow_shape]
     """
     observations, actions = [], []
     for i, robot in enumerate(robots):
         neighbours = {j: positions[j] - positions[i] for j in range(len(robots)) if j != i}
-        observations.append(robot.observe(neighbours, None if targets is None else targets - positions[i], covered))
+        knows = goal is not None and bool(informed[i])
+        observations.append(robot.observe(neighbours, None if targets is None else targets - positions[i], covered,
+                                          goal - positions[i] if knows else None))
         actions.append(robot.act(observations[-1])[0])
     outboxes = [robot.send() for robot in robots]
     inflows = [robot.receive({j: box[i] for j, box in enumerate(outboxes) if i in box})
@@ -168,25 +183,29 @@ def simulate(program: str, *, agents: int, seed: int, checkpoint: str | None = N
     from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
     from swarm_rl import keys
+    from swarm_rl.core.records import BinGeometry
     from swarm_rl.tasks import make_env
     from swarm_rl.evaluation.policies import load_learned_policy
 
     robots = [OnboardAgent(program) for _ in range(agents)]
     m = robots[0].meta
-    env = make_env(m["task"], num_agents=agents, batch_size=[1], seed=seed, expert_labels=False,
-                   d_lim=m["d_lim"], r_in=m["r_in"], num_sectors=m["num_sectors"], eps=m["eps"])
+    geometry = BinGeometry.from_mapping(m, source=f"{program}.json").as_dict()
+    env = make_env(m["task"], num_agents=agents, batch_size=[1], seed=seed, expert_labels=False, **geometry,
+                   **({} if m["eps"] is None else {"eps": m["eps"]}))
     actor = load_learned_policy(checkpoint, env) if checkpoint else None
     td = env.reset()
     result = {"steps": 0, "goal_step": None, "action_mismatch_steps": 0, "max_observation_error": 0.0,
               "max_inflow_error": 0.0, "max_abs_inflow": 0.0}
     for t in range(1, (max_steps or env.horizon) + 1):
         s = td.get(keys.POSITIONS)[0]  # [K, 2] the world, as the robots' sensors see it
-        targets = covered = None
-        if m["task"] == "particle_assignment":
+        targets = covered = goal = informed = None
+        if keys.TARGETS in td.keys(True):  # particle assignment
             targets = td.get(keys.TARGETS)[0]  # [T, 2]
             d = targets.unsqueeze(0) - s.unsqueeze(1)  # [K, T, 2]
             covered = ((d * d).sum(-1) < m["eps"] * m["eps"]).any(0)  # [T]
-        observations, actions, inflows = swarm_cycle(robots, s, targets, covered)
+        if keys.GOAL in td.keys(True):  # guided navigation: the informed robots know the goal
+            goal, informed = td.get(keys.GOAL)[0], td.get(keys.INFORMED)[0]
+        observations, actions, inflows = swarm_cycle(robots, s, targets, covered, goal, informed)
         err = _max_abs(observations - td.get(keys.OBSERVATION)[0])
         result["max_observation_error"] = max(result["max_observation_error"], err)
         result["max_abs_inflow"] = max(result["max_abs_inflow"], _max_abs(inflows))

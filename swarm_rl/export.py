@@ -72,9 +72,11 @@ def agent_metadata(payload: dict, net: DistributedPolicyNet, *, format: str, pro
     """Everything besides the program that one robot needs (JSON-serialisable)."""
     task = get_task(payload["task"])
     geometry = BinGeometry.from_mapping(payload["env_params"], source=f"{source}: env_params").as_dict()
-    params = dict((payload.get("config") or {}).get("env", {}).get("params", {}))
-    env = make_env(task.name, num_agents=max(2, task.env.min_agents), batch_size=[1], seed=0, expert_labels=False,
-                   **{**params, **geometry})
+    env_config = (payload.get("config") or {}).get("env", {})
+    params = dict(env_config.get("params", {}))
+    k = env_config.get("num_agents", 10)  # the training size: it fits every option the run used
+    env = make_env(task.name, num_agents=k if isinstance(k, int) else 10, batch_size=[1], seed=0,
+                   expert_labels=False, **{**params, **geometry})
     meta = {
         "format": FORMAT,
         "program": {"file": program.name, "format": format},

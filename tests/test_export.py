@@ -18,7 +18,7 @@ from swarm_rl.io.checkpoint import build_net, load, policy_payload, save_atomic
 from examples_loader import load_example  # tests/examples_loader.py
 
 ROOT = Path(__file__).resolve().parents[1]
-CHECKPOINTS = ["rendezvous_n25", "rendezvous_n0", "particle_assignment_n25"]
+CHECKPOINTS = ["rendezvous_n25", "rendezvous_n0", "particle_assignment_n25", "guided_navigation_n25"]
 SUFFIX = {"export": ".pt2", "torchscript": ".pt", "onnx": ".onnx"}
 NUM_INPUTS = 1000
 

@@ -193,3 +193,37 @@ def test_a_recorded_episode_keeps_the_goal_and_the_informed_agents():
     episodes = run_episodes(env, make_policy("centralized", env), max_steps=5, record=True)
     frame = episodes.frames[-1]
     assert frame[keys.GOAL].shape == (1, 2) and frame[keys.INFORMED].sum() == L
+
+
+@pytest.mark.parametrize("k", [2, 6])
+def test_the_centralized_critic_reads_the_goal_as_one_entry_of_the_swarm(k):
+    from swarm_rl.modules.critic import CentralizedCritic, make_critic, state_inputs
+
+    env = _env(num_agents=k)
+    task = get_task("guided_navigation")
+    critic = CentralizedCritic(inputs=state_inputs(env), points=task.critic_points, swarm=task.swarm_state, hidden=[8])
+    assert critic.mlp[0].in_features == k * (2 + 2 + 1) + 2  # positions, velocities, informed; the goal
+    assert make_critic(critic)(env.reset())["state_value"].shape == (B, 1)
+    if k != 2:  # at K = 2 a goal [2] looks like one value per agent: hence the declared swarm entries
+        with pytest.raises(ValueError, match="'goal' of shape \\(2,\\) is not per agent"):
+            CentralizedCritic(inputs=state_inputs(env), hidden=[8])
+
+
+def test_expert_labels_on_the_sparse_layout_read_the_neighbour_lists():
+    env = _env(neighbours="sparse", seed=3)
+    td = env.reset()
+    labels = ExpertLabels(task="guided_navigation", neighbours="sparse")._call(td.exclude(keys.EXPERT_ACTION))
+    assert torch.equal(labels[keys.EXPERT_ACTION], td[keys.EXPERT_ACTION])
+
+
+def test_a_checkpoint_trained_with_more_informed_agents_exports(tmp_path):
+    from pathlib import Path
+
+    from swarm_rl.export import export_agent
+    from swarm_rl.io import checkpoint as ckpt
+
+    payload = ckpt.load(Path(__file__).resolve().parents[1] / "checkpoints" / "guided_navigation_n25.pt")
+    payload["config"]["env"]["params"] = {"informed": 3}
+    path = ckpt.save_atomic(payload, tmp_path / "three.pt")
+    _, meta = export_agent(path, tmp_path / "agent.pt")
+    assert meta.is_file()

@@ -63,6 +63,9 @@ def test_each_task_record_matches_its_env(task):
     assert env.observation_dim == env.num_bins * len(record.observation_blocks)
     state = env.reset()["state"]
     assert set(record.critic_points) <= set(state.keys())
+    per_agent = {name for name in state.keys() if name not in record.swarm_state}
+    assert set(record.swarm_state) <= set(state.keys())
+    assert all(state[name].shape[1] == 5 for name in per_agent)  # [B, K, ...]
     assert all(key in env.reset().keys(True) for key in record.landmarks)
     assert set(record.env_faults) <= set(ENV_FAULTS)
 
@@ -102,3 +105,37 @@ def test_the_scan_finds_a_planted_task_name_test(tmp_path):
     planted = tmp_path / "planted.py"
     planted.write_text('def f(task):\n    return task == "particle_assignment" or task in ("rendezvous",)\n')
     assert len(_task_name_tests(planted, set(task_names()))) == 2
+
+
+def test_law_params_must_be_fields_of_the_records():
+    with pytest.raises(ValueError, match=r"\['eps'\] are not fields of BinGeometry or Gains"):
+        LawSpec(len, (), params=("d_lim", "eps"))
+
+
+class _EntryPoint:
+    def __init__(self, name, obj):
+        self.name, self.value, self.obj = name, f"plugin:{name}", obj
+
+    def load(self):
+        if isinstance(self.obj, Exception):
+            raise self.obj
+        return self.obj
+
+
+def test_entry_points_load_once_and_a_broken_one_is_named_after_the_others(monkeypatch):
+    from swarm_rl.tasks import registry
+
+    impostor = Task(name="rendezvous", env=RENDEZVOUS.env, expert=RENDEZVOUS.expert, env_faults=RENDEZVOUS.env_faults)
+    points = [_EntryPoint("broken", ImportError("no module named plugin")), _EntryPoint("junk", 42),
+              _EntryPoint("clash", impostor), _EntryPoint("same", RENDEZVOUS)]
+    monkeypatch.setattr(registry, "entry_points", lambda group: points)
+    monkeypatch.setattr(registry, "_plugins_loaded", False)
+    with pytest.raises(ValueError) as error:
+        registry.task_names()
+    message = str(error.value)
+    assert "'broken'" in message and "no module named plugin" in message
+    assert "'junk'" in message and "not a swarm_rl.tasks.Task" in message
+    assert "'clash'" in message and "already registered" in message  # a built-in is never replaced
+    assert "'same'" not in message  # registering the very same record again is no clash
+    assert get_task("rendezvous") is RENDEZVOUS
+    assert registry.task_names() == ["rendezvous", "particle_assignment", "guided_navigation"]  # loaded once

@@ -36,7 +36,8 @@ class Episodes:
 
 
 def _frame(td: TensorDict) -> TensorDict:
-    return td.select(keys.STATE, keys.DIAMETER, keys.NUM_COVERED, keys.NUM_ARRIVED, keys.ADJACENCY, strict=False).clone()
+    metrics = [key for key in td.keys() if key not in (keys.AGENTS, "next")]  # the state and the task's metrics
+    return td.select(*metrics, keys.ADJACENCY, strict=False).clone()
 
 
 @torch.no_grad()

@@ -155,8 +155,8 @@ class SwarmParallelEnv(ParallelEnv):
         entries as 0/1)."""
         if self._td is None:
             raise ValueError("state() needs reset() first")
-        parts = [self._td.get(key)[0].reshape(-1).to(torch.float64) for key in self._state_keys]  # flags as 0/1
-        return torch.cat(parts).cpu().numpy().astype(self.state_space.dtype)
+        parts = [self._td.get(key)[0].reshape(-1).cpu().to(torch.float64) for key in self._state_keys]  # flags: 0/1
+        return torch.cat(parts).numpy().astype(self.state_space.dtype)
 
     def render(self) -> np.ndarray | None:
         """``render_mode="rgb_array"``: the swarm as an RGB image ``[H, W, 3]`` uint8 (the

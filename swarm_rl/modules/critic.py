@@ -30,11 +30,12 @@ class CentralizedCritic(nn.Module):
         inputs: ``{name: unbatched shape}`` of the state entries read, e.g. ``{"positions":
             (K, 2), "velocities": (K, 2)}``; ``K`` is the first one's first dimension.
         points: the entries that are positions, taken relative to the swarm's centroid.
+        swarm: the entries that belong to the swarm, not to each agent (a goal [2]).
         hidden: widths of the hidden layers.
     """
 
     def __init__(self, *, inputs: Mapping[str, Sequence[int]], points: Collection[str] = ("positions",),
-                 hidden: Sequence[int] = (128, 128)):
+                 swarm: Collection[str] = (), hidden: Sequence[int] = (128, 128)):
         super().__init__()
         inputs = {name: tuple(shape) for name, shape in inputs.items()}
         if not inputs or len(next(iter(inputs.values()))) != 2 or next(iter(inputs.values()))[1] != 2:
@@ -43,7 +44,14 @@ class CentralizedCritic(nn.Module):
         if self.num_agents < 1:
             raise ValueError(f"num_agents must be >= 1, got {self.num_agents}")
         self.inputs, self.points = inputs, tuple(points)
-        self.per_agent = tuple(len(shape) >= 1 and shape[0] == self.num_agents for shape in inputs.values())
+        unknown = set(swarm) - set(inputs)
+        if unknown:
+            raise ValueError(f"swarm entries {sorted(unknown)} are not among the inputs {list(inputs)}")
+        for name, shape in inputs.items():
+            if name not in swarm and (not shape or shape[0] != self.num_agents):
+                raise ValueError(f"state entry {name!r} of shape {shape} is not per agent (K = {self.num_agents}); "
+                                 "list it among the swarm entries")
+        self.per_agent = tuple(name not in swarm for name in inputs)
         size = sum(math.prod(shape) for shape in inputs.values())
         self.mlp = MLP(in_features=size, out_features=1, num_cells=list(hidden), activation_class=nn.ReLU)
 

@@ -20,7 +20,7 @@ from swarm_rl import keys
 from swarm_rl.evaluation.policies import resolve_policy
 from swarm_rl.reproduce.common import Settings, beats, cell, checkpoint_info, evaluate_labelled, markdown_table
 from swarm_rl.reproduce.figures import plot_with_intervals, save
-from swarm_rl.tasks import make_env
+from swarm_rl.tasks import get_task, make_env
 
 NAME = "guided_navigation"
 TITLE = "Guided navigation: only 2 agents know the goal"
@@ -100,7 +100,7 @@ def run(out_dir: Path, settings: Settings) -> dict:
                              trials_per_k=trials, seed=settings.seed, progress=settings.progress,
                              workers=settings.workers)
     folder = Path(out_dir) / NAME
-    perf = plot_with_intervals(rows, folder / "performance.png", policies=POLICIES, time_name="t_GN",
+    perf = plot_with_intervals(rows, folder / "performance.png", policies=POLICIES, time_name=get_task(TASK).time_name,
                                title=f"guided navigation (2 informed agents), seed {settings.seed}")
     k, swarms, steps = (10, 2, 10) if settings.quick else (INTENT_K, INTENT_SWARMS, INTENT_STEPS)
     inflow, angle = inflow_samples(paths["learned_gn_n2"], num_agents=k, swarms=swarms, steps=steps,

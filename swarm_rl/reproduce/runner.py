@@ -40,8 +40,9 @@ def reproduce(out_dir: str | Path, *, sections: list[str] | None = None, setting
     modules = dict(SECTIONS)
     if settings.task is not None:  # the task's table, alone unless sections are named too
         modules[task_table.section_name(settings.task)] = task_table
-    names = ([task_table.section_name(settings.task)] if settings.task is not None else list(SECTIONS)) \
-        if sections is None else sections
+    names = list(SECTIONS) if sections is None else list(sections)
+    if settings.task is not None:  # the task's table: alone, or after the named sections
+        names = [*([] if sections is None else names), task_table.section_name(settings.task)]
     unknown = [n for n in names if n not in modules]
     if unknown:
         raise ValueError(f"unknown reproduce section(s) {unknown}; choose from {list(modules)}")

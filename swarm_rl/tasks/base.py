@@ -11,8 +11,11 @@ a centralized critic reads, how a frame is drawn, and its default configs.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
+from functools import partial
 from pathlib import Path
+
+from swarm_rl.core.records import BinGeometry, Gains
 
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
@@ -36,6 +39,19 @@ class LawSpec:
     optional_keys: Mapping[str, tuple] = field(default_factory=dict)
     params: tuple[str, ...] = ()
 
+    def __post_init__(self):
+        known = [f.name for f in fields(BinGeometry)] + [f.name for f in fields(Gains)]
+        unknown = [name for name in self.params if name not in known]
+        if unknown:
+            raise ValueError(f"LawSpec params {unknown} are not fields of BinGeometry or Gains ({', '.join(known)})")
+
+    def bind(self, geometry: BinGeometry, gains: Gains) -> Callable:
+        """The law with its ``params`` bound from the two records."""
+        if not self.params:
+            return self.law
+        constants = {**geometry.as_dict(), **gains.as_dict()}
+        return partial(self.law, **{name: constants[name] for name in self.params})
+
 
 def _no_overlay(ax, frame, env) -> str:
     return ""
@@ -58,6 +74,7 @@ class Task:
         starts: the env takes the start families and patches (options ``start``, ``patch_of``).
         critic_points: state entries that are positions (a centralized critic reads them
             relative to the swarm's centroid; every other state entry as it is).
+        swarm_state: state entries of the whole swarm rather than one per agent (a goal).
         landmarks: state entries of fixed points drawn with the agents (targets, a goal).
         overlay: ``(ax, frame, env) -> title``: the task's marks on a matplotlib axis for
             env 0 of a recorded frame (:mod:`swarm_rl.evaluation.render`).
@@ -75,6 +92,7 @@ class Task:
     env_faults: frozenset[str] = frozenset()
     starts: bool = False
     critic_points: tuple[str, ...] = ("positions",)
+    swarm_state: tuple[str, ...] = ()
     landmarks: tuple[tuple, ...] = ()
     overlay: Callable = _no_overlay
     config: Path | None = None

@@ -43,7 +43,7 @@ from swarm_rl.experts.laws import averaging_law, local_view, seen_values
 from swarm_rl.experts.shield import link_keeping_actions
 from swarm_rl.tasks.base import CONFIG_DIR, LawSpec, Task
 
-GAINS = ("d_lim", "dt", "kp", "kd", "u_max")  # what the expert's link rule needs of the env
+GAINS = ("d_lim", "dt", "kp", "kd", "u_max")  # what the expert's link rule needs of the env's records
 
 
 # ----- the laws -----------------------------------------------------------------------
@@ -99,6 +99,9 @@ def flocking_law(positions: torch.Tensor, velocities: torch.Tensor, graph: torch
     return nearest_action(wanted, centres)
 
 
+EXPERT = LawSpec(guided_expert, (keys.POSITIONS, keys.VELOCITIES, keys.GOAL, keys.ADJACENCY), params=GAINS)
+
+
 # ----- the environment ------------------------------------------------------------------
 class GuidedNavigationEnv(SwarmEnv):
     """``K`` agents must all come within ``eps`` of a goal that ``informed`` of them know
@@ -122,7 +125,8 @@ class GuidedNavigationEnv(SwarmEnv):
 
     def __init__(self, *, num_agents: int, informed: int = 2, eps: float = 0.5, goal_distance: float = 2.0,
                  start: str = "disc", patch_of: int = 0, **kwargs):
-        if not (isinstance(informed, int) and isinstance(num_agents, int) and 1 <= informed <= num_agents):
+        if isinstance(informed, bool) or not (isinstance(informed, int) and isinstance(num_agents, int)
+                                               and 1 <= informed <= num_agents):
             raise ValueError(f"informed must be an integer in [1, num_agents = {num_agents}], got {informed!r}")
         self.informed = informed
         self.eps = positive("eps", eps)
@@ -179,8 +183,8 @@ class GuidedNavigationEnv(SwarmEnv):
         }
 
     def _expert_entries(self, state: TensorDict, failed, previous, graph: torch.Tensor) -> dict:
-        label = guided_expert(state["positions"], state["velocities"], state["goal"], graph, self.action_centres,
-                              **{name: getattr(self, name) for name in GAINS})
+        expert = EXPERT.bind(self.geometry, self.gains)
+        label = expert(state["positions"], state["velocities"], state["goal"], graph, self.action_centres)
         return {keys.EXPERT_ACTION: label}
 
 
@@ -202,7 +206,7 @@ def overlay(ax, frame, env) -> str:
 TASK = Task(
     name="guided_navigation",
     env=GuidedNavigationEnv,
-    expert=LawSpec(guided_expert, (keys.POSITIONS, keys.VELOCITIES, keys.GOAL, keys.ADJACENCY), params=GAINS),
+    expert=EXPERT,
     baselines={
         "local": LawSpec(local_law, (keys.POSITIONS, keys.ADJACENCY, keys.GOAL, keys.INFORMED)),
         "flocking": LawSpec(flocking_law, (keys.POSITIONS, keys.VELOCITIES, keys.ADJACENCY, keys.GOAL, keys.INFORMED)),
@@ -212,6 +216,7 @@ TASK = Task(
     agents=(10, 20, 50, 100),
     starts=True,
     critic_points=("positions", "goal"),
+    swarm_state=("goal",),
     landmarks=(keys.GOAL,),
     overlay=overlay,
     config=CONFIG_DIR / "guided_navigation.yaml",

@@ -11,7 +11,6 @@ registered at run time in the parent.
 from __future__ import annotations
 
 import inspect
-from functools import partial
 from importlib.metadata import entry_points
 
 from swarm_rl import keys
@@ -41,16 +40,23 @@ def unregister(name: str) -> None:
 
 
 def _load_plugins() -> None:
+    """Register every entry point's task once; a broken one (or one that takes a registered
+    name) is a ValueError naming it, after the others have loaded."""
     global _plugins_loaded
     if _plugins_loaded:
         return
     _plugins_loaded = True
+    errors = []
     for point in entry_points(group=ENTRY_POINT_GROUP):
         try:
             task = point.load()
-        except Exception as error:  # a broken plugin names itself, and the others still load
-            raise ValueError(f"task entry point {point.name!r} ({point.value}) failed to load: {error}") from None
-        register(task, replace=True)
+            if not isinstance(task, Task):
+                raise ValueError(f"it is a {type(task).__name__}, not a swarm_rl.tasks.Task")
+            register(task)
+        except Exception as error:
+            errors.append(f"task entry point {point.name!r} ({point.value}): {error}")
+    if errors:
+        raise ValueError("; ".join(errors))
 
 
 def task_names() -> list[str]:
@@ -93,5 +99,5 @@ def make_policy(name: str, env) -> LawPolicy:
     in_keys = spec.in_keys
     if getattr(env, "sparse", False):
         in_keys = tuple(keys.NEIGHBOURS if key == keys.ADJACENCY else key for key in in_keys)
-    law = partial(spec.law, **{param: getattr(env, param) for param in spec.params}) if spec.params else spec.law
-    return LawPolicy(law, in_keys, centres=env.action_centres, name=name, optional_keys=spec.optional_keys)
+    return LawPolicy(spec.bind(env.geometry, env.gains), in_keys, centres=env.action_centres, name=name,
+                     optional_keys=spec.optional_keys)

@@ -65,7 +65,8 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
     run = Run.start(cfg, resume=resume, expert_labels=False, progress=progress)
     length, ppo = cfg.loss.segment_length, cfg.ppo
     net, reference = build_networks(cfg, run.env)
-    critic = CentralizedCritic(inputs=state_inputs(run.env), points=get_task(cfg.task).critic_points,
+    task = get_task(cfg.task)
+    critic = CentralizedCritic(inputs=state_inputs(run.env), points=task.critic_points, swarm=task.swarm_state,
                                hidden=list(ppo.critic_hidden)).to(run.device)
     collection = run.collection(make_actor(net, log_prob=True), inflow_shape=net.inflow_shape)
     loss_fn = FinetuneLoss(net=net, critic=make_critic(critic), reference=reference,

@@ -4,8 +4,8 @@ A trainer (``dagger.py``, ``finetune_ppo.py``) reads top to bottom: it starts a 
 (derived values, the training env, a resumed checkpoint), builds its networks, loss and
 optimizer, and writes its own loop over ``run.batches(...)``; the run keeps the parts that
 do not depend on the algorithm: the collector, resuming, the checkpoint, logging and the
-periodic and final evaluations. It is the one place that reads the config's ``eval``,
-``logger`` and ``collector`` sections; the helpers it calls take plain values.
+periodic and final evaluations. It reads the config's ``eval`` and ``logger`` sections and
+the collector's processes; the helpers it calls take plain values.
 
     run = Run.start(cfg, resume=resume, expert_labels=True)
     net = ...; optimizer = ...

@@ -34,6 +34,8 @@ class ExpertLabels(Transform):
         targets_key: the targets [*B, K, 2] (particle assignment).
         failed_key: optional [*B, K] bool of failed agents (rendezvous leaves them out).
         renames: further keys of the expert's inputs, ``{the env's key: this pipeline's key}``.
+        neighbours: ``"dense"`` (default) or ``"sparse"``: the graph an expert that reads one
+            finds as the adjacency or as neighbour lists (``NeighbourGraph``'s option).
     """
 
     def __init__(
@@ -46,14 +48,17 @@ class ExpertLabels(Transform):
         targets_key=keys.TARGETS,
         failed_key=keys.FAILED,
         renames: Mapping | None = None,
+        neighbours: str = "dense",
     ):
+        if neighbours not in ("dense", "sparse"):
+            raise ValueError(f"neighbours must be 'dense' or 'sparse', got {neighbours!r}")
         spec = get_task(task).expert
-        where = {keys.POSITIONS: positions_key, keys.TARGETS: targets_key, keys.FAILED: failed_key, **(renames or {})}
+        graph = keys.NEIGHBOURS if neighbours == "sparse" else keys.ADJACENCY
+        where = {keys.POSITIONS: positions_key, keys.TARGETS: targets_key, keys.FAILED: failed_key,
+                 keys.ADJACENCY: graph, **(renames or {})}
         super().__init__(in_keys=[where.get(key, key) for key in spec.in_keys], out_keys=[keys.EXPERT_ACTION])
-        self.task, self.law = task, spec.law
+        self.task, self.law = task, spec.bind(geometry, gains)
         self.optional_keys = {arg: where.get(key, key) for arg, key in spec.optional_keys.items()}
-        constants = {**geometry.as_dict(), **gains.as_dict()}
-        self.params = {name: constants[name] for name in spec.params}
         self.num_bins = geometry.num_bins
         self.register_buffer("centres", geometry.action_centres())
 
@@ -66,7 +71,7 @@ class ExpertLabels(Transform):
             inputs.append(finite(value, key) if value.is_floating_point() else value)
         optional = {arg: next_tensordict.get(key, None) for arg, key in self.optional_keys.items()}
         optional = {arg: value for arg, value in optional.items() if value is not None}
-        label = self.law(*inputs, self.centres.to(inputs[0].device), **optional, **self.params)
+        label = self.law(*inputs, self.centres.to(inputs[0].device), **optional)
         next_tensordict.set(self.out_keys[0], label)
         return next_tensordict
 
