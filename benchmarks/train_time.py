@@ -44,15 +44,14 @@ def _config(task: str, stage: str, device: str, iterations: int, out_dir: str, o
 def measure(task: str, stage: str, device: str, warmup: int, batches: int, overrides: list[str]) -> dict:
     import torch
 
-    from swarm_rl.trainers import dagger, finetune_ppo
+    from swarm_rl.trainers import train
 
-    trainer = finetune_ppo if stage == "finetune" else dagger
     with tempfile.TemporaryDirectory() as out_dir:
         cfg = _config(task, stage, device, warmup + batches, out_dir, overrides)
         if device.startswith("cuda"):
             torch.cuda.reset_peak_memory_stats()
         with contextlib.redirect_stdout(io.StringIO()):  # the final evaluation's table
-            history = trainer.train(cfg, progress=False)["history"][warmup:]
+            history = train(cfg, progress=False)["history"][warmup:]
     collect = statistics.median(m["time/collect_s"] for m in history)
     update = statistics.median(m["time/update_s"] for m in history)
     total = statistics.median(m["time/collect_s"] + m["time/update_s"] for m in history)
@@ -64,7 +63,9 @@ def measure(task: str, stage: str, device: str, warmup: int, batches: int, overr
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="config overrides of both stages")
-    parser.add_argument("--task", default="rendezvous", choices=["rendezvous", "particle_assignment"])
+    from swarm_rl.tasks import task_names
+
+    parser.add_argument("--task", default="rendezvous", choices=task_names())
     parser.add_argument("--stages", default="imitation,finetune", help="comma-separated: imitation, finetune")
     parser.add_argument("--device", default="cpu", help="torch device: cpu (default), cuda, cuda:N")
     parser.add_argument("--batches", type=int, default=5, help="timed batches per stage")

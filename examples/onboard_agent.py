@@ -90,12 +90,13 @@ class OnboardAgent:
         relative = torch.stack([neighbours[j] for j in ids]) if ids else torch.zeros(0, 2)
         visible, bins = self._binned(relative)
         self.bins = {j: int(b) for j, b, v in zip(ids, bins, visible) if v}
+        if targets is not None:
+            seen, target_bins = self._binned(targets)
         blocks = []
         for block in self.meta["observation_blocks"]:
             if block == "agents":
                 blocks.append(torch.bincount(bins[visible], minlength=self.p))
             elif block in ("covered_targets", "uncovered_targets"):
-                seen, target_bins = self._binned(targets)
                 group = covered if block == "covered_targets" else ~covered
                 blocks.append(torch.bincount(target_bins[seen & group], minlength=self.p))
             elif block == "goal":  # the goal's bin at any distance, one-hot; zeros when unknown

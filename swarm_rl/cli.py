@@ -33,12 +33,6 @@ def _workers(text: str) -> int | str:
     return value
 
 
-def _worker_count(value: int | str) -> int:
-    from swarm_rl.parallel import available_cpus
-
-    return available_cpus() if value == "auto" else value
-
-
 def env_options(task: str, pairs: list[str]) -> dict:
     """``["eps=0.5", "horizon=300"]`` -> keyword arguments of the task's environment."""
     from swarm_rl.options import parse_pairs
@@ -205,6 +199,7 @@ def _sweep(args) -> None:
 
 
 def _evaluate(args) -> None:
+    from swarm_rl.parallel import worker_count
     from swarm_rl.devices import check_device
     from swarm_rl.evaluation import evaluate, format_table, write_results
     from swarm_rl.transforms import Faults
@@ -219,7 +214,7 @@ def _evaluate(args) -> None:
     rows = evaluate(task=args.task, policies=policies, agents=agents, trials=args.trials,
                     seed=args.seed, env_kwargs=env_options(args.task, args.env),
                     deterministic=not args.stochastic, faults=faults, hold_steps=args.hold_steps,
-                    device=device, workers=_worker_count(args.workers), progress=not args.no_progress)
+                    device=device, workers=worker_count(args.workers), progress=not args.no_progress)
     paths = write_results(rows, args.out)
     print(format_table(rows))
     print("wrote " + ", ".join(str(p) for p in paths.values()))
@@ -253,12 +248,13 @@ def _export(args) -> None:
 
 
 def _reproduce(args) -> None:
+    from swarm_rl.parallel import worker_count
     from swarm_rl.reproduce import Settings, reproduce
 
     if args.jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
     settings = Settings(quick=args.quick, progress=not args.no_progress, seed=args.seed, jobs=args.jobs,
-                        workers=_worker_count(args.workers),
+                        workers=worker_count(args.workers),
                         command="swarm-rl " + " ".join(sys.argv[1:] if args.argv is None else args.argv))
     if args.sweep_dir is not None:
         settings.sweep_dir = args.sweep_dir

@@ -22,6 +22,11 @@ def available_cpus() -> int:
         return os.cpu_count() or 1
 
 
+def worker_count(value: int | str) -> int:
+    """A ``workers`` option: ``"auto"`` is every available core, an integer itself."""
+    return available_cpus() if value == "auto" else value
+
+
 def _init_worker(threads: int) -> None:
     import torch
 

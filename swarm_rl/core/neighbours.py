@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from swarm_rl.core.geometry import edge_bins_and_counts, pairwise_offsets, pairwise_squared_distances
+from swarm_rl.core.geometry import edge_bins_and_counts, pairwise_offsets, pairwise_squared_distances, visibility
 
 CANDIDATE_CHUNK = 1 << 24  # candidate pairs examined at once (bounds the cell list's memory)
 ALL_PAIRS_BELOW = 1 << 18  # fewer pairs (B K M) than this: test them all, faster than a cell list
@@ -92,9 +92,7 @@ def _all_pairs(o: torch.Tensor, p: torch.Tensor, radius: float, exclude_self: bo
     """:func:`radius_pairs` of small sets by testing every pair (already in (i, j) order)."""
     dx, dy = pairwise_offsets(o, p)  # [nb, K, M]
     sq = dx * dx + dy * dy
-    visible = sq <= radius * radius
-    if exclude_self:
-        visible.diagonal(dim1=-2, dim2=-1).fill_(False)
+    visible = visibility(sq, radius, exclude_self=exclude_self)
     edges = visible.reshape(-1).nonzero().squeeze(-1)
     k, m = o.shape[1], p.shape[1]
     row = edges.div(m, rounding_mode="floor")

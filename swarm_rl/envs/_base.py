@@ -152,7 +152,7 @@ class SwarmEnv(EnvBase):
         return self.disc_radius * math.sqrt(num_agents / 10)
 
     def _state_keys(self) -> tuple[str, ...]:
-        return tuple(self._state_specs())
+        return self._state_names  # the names of _state_specs, fixed in _make_specs
 
     def _state_specs(self) -> dict:
         """Unbatched specs, by name, of the physics state emitted under ``"state"``: by default
@@ -225,9 +225,11 @@ class SwarmEnv(EnvBase):
             agents["neighbour_bins"] = Categorical(p + 1, shape=(k, k), dtype=torch.int64)
         if self.expert_labels:
             agents["expert_action"] = Categorical(p, shape=(k,), dtype=torch.int64)
+        state = self._state_specs()
+        self._state_names = tuple(state)
         observation = Composite(
             agents=Composite(agents, shape=(k,)),
-            state=Composite(self._state_specs()),
+            state=Composite(state),
             step_count=Unbounded(shape=(1,), dtype=torch.int64),
             **({keys.GOAL_STEPS: Unbounded(shape=(1,), dtype=torch.int64)} if self.goal_hold else {}),
             **self._extra_specs(),

@@ -104,13 +104,12 @@ def evaluate(
         raise ValueError(f"trials must be an integer >= 1, got {trials!r}")
     agents = list(agents)
     cells = [(k, name) for k in agents for name in policies]
-    run = partial(_cell, task=task, trials=trials, seed=seed, env_kwargs={**(env_kwargs or {}), "device": device},
-                  make_policy=make_policy,
+    env_kwargs = {**(env_kwargs or {}), "device": device}
+    run = partial(_cell, task=task, trials=trials, seed=seed, env_kwargs=env_kwargs, make_policy=make_policy,
                   deterministic=deterministic, faults=faults, hold_steps=hold_steps, drift_limit=drift_limit)
     if workers > 1 and len(cells) > 1:
-        _check_cells(cells, task=task, seed=seed, env_kwargs={**(env_kwargs or {}), "device": device},
-                     make_policy=make_policy,
-                     faults=faults, hold_steps=hold_steps)
+        _check_cells(cells, task=task, seed=seed, env_kwargs=env_kwargs, make_policy=make_policy, faults=faults,
+                     hold_steps=hold_steps)
     with tqdm(total=len(cells), desc="evaluate", disable=not progress, unit="cell") as bar:
         def done(cell):
             bar.set_postfix_str(f"{cell[1]} K={cell[0]}")
@@ -129,10 +128,14 @@ def _check_cells(cells, *, task, seed, env_kwargs, make_policy, faults, hold_ste
         env = make_env(task, num_agents=min(k for k, _ in cells), batch_size=[1], seed=seed, expert_labels=False,
                        **env_kwargs)
         for name in dict.fromkeys(name for _, name in cells):
-            if faults is not None:
-                make_policy(name, env, channel=faults.channel(seed=seed))
-            else:
-                make_policy(name, env)
+            _policy(make_policy, name, env, faults, seed)
+
+
+def _policy(make_policy, name: str, env, faults, seed: int):
+    """The named policy for ``env``, its messages through the faults' channel when there are faults."""
+    if faults is None:
+        return make_policy(name, env)
+    return make_policy(name, env, channel=faults.channel(seed=seed))
 
 
 def _cell(cell: tuple[int, str], *, task, trials, seed, env_kwargs, make_policy, deterministic, faults, hold_steps,
@@ -143,9 +146,7 @@ def _cell(cell: tuple[int, str], *, task, trials, seed, env_kwargs, make_policy,
     limit = 0.5 * env.d_lim if drift_limit is None else drift_limit
     if faults is not None:
         env = faults.apply(env, seed=seed)
-        policy = make_policy(name, env, channel=faults.channel(seed=seed))
-    else:
-        policy = make_policy(name, env)
+    policy = _policy(make_policy, name, env, faults, seed)
     if not deterministic:
         torch.manual_seed(seed)
     episodes = run_episodes(env, policy, deterministic=deterministic, hold_steps=hold_steps)

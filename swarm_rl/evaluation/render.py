@@ -18,9 +18,9 @@ from swarm_rl import keys  # noqa: E402
 from swarm_rl.tasks import get_task  # noqa: E402
 
 
-def _limits(frames, landmarks=()) -> tuple[float, float, float, float]:
+def _limits(frames, env) -> tuple[float, float, float, float]:
     pts = [f[keys.POSITIONS][0] for f in frames]
-    pts += [frames[0][key][0].reshape(-1, 2) for key in landmarks if key in frames[0].keys(True)]
+    pts += [frames[0][key][0].reshape(-1, 2) for key in get_task(env.task).landmarks if key in frames[0].keys(True)]
     allp = torch.cat(pts)
     lo, hi = allp.min(0).values - 1.1, allp.max(0).values + 1.1
     return lo[0].item(), hi[0].item(), lo[1].item(), hi[1].item()
@@ -44,7 +44,7 @@ def draw_frame(ax, frame, *, env, step: int | None = None) -> None:
 def frame_image(frame, *, env, step: int | None = None) -> np.ndarray:
     """env 0 of one frame as an RGB image [H, W, 3] uint8 (a PettingZoo ``render()``)."""
     fig, ax = plt.subplots(figsize=(4, 4), dpi=80)
-    x0, x1, y0, y1 = _limits([frame], get_task(env.task).landmarks)
+    x0, x1, y0, y1 = _limits([frame], env)
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
     draw_frame(ax, frame, env=env, step=step)
@@ -57,7 +57,7 @@ def frame_image(frame, *, env, step: int | None = None) -> np.ndarray:
 def save_animation(frames, path: str | Path, *, env, fps: int = 8) -> Path:
     """A GIF of env 0 over all recorded frames."""
     fig, ax = plt.subplots(figsize=(5, 5))
-    x0, x1, y0, y1 = _limits(frames, get_task(env.task).landmarks)
+    x0, x1, y0, y1 = _limits(frames, env)
 
     def update(i):
         ax.clear()
@@ -78,7 +78,7 @@ def save_frames(frames, steps: Sequence[int], path: str | Path, *, env) -> Path:
     steps = sorted({min(max(s, 0), len(frames) - 1) for s in steps})
     fig, axes = plt.subplots(1, len(steps), figsize=(3.2 * len(steps), 3.4), squeeze=False,
                              constrained_layout=True)
-    x0, x1, y0, y1 = _limits(frames, get_task(env.task).landmarks)
+    x0, x1, y0, y1 = _limits(frames, env)
     for ax, s in zip(axes[0], steps):
         ax.set_xlim(x0, x1)
         ax.set_ylim(y0, y1)

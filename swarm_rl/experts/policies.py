@@ -11,6 +11,12 @@ from tensordict.nn import TensorDictModuleBase
 from swarm_rl import keys
 
 
+def present_entries(tensordict: TensorDictBase, optional_keys: Mapping[str, tuple]) -> dict:
+    """``{argument: tensordict[key]}`` of the optional keys the tensordict holds."""
+    found = {arg: tensordict.get(key, None) for arg, key in optional_keys.items()}
+    return {arg: value for arg, value in found.items() if value is not None}
+
+
 class LawPolicy(TensorDictModuleBase):
     """A pure control law as a policy: reads ``in_keys``, writes ``("agents", "action")``.
 
@@ -38,8 +44,7 @@ class LawPolicy(TensorDictModuleBase):
         self.register_buffer("centres", centres.clone())
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        optional = {arg: tensordict.get(key, None) for arg, key in self.optional_keys.items()}
-        optional = {arg: value for arg, value in optional.items() if value is not None}
+        optional = present_entries(tensordict, self.optional_keys)
         action = self.law(*(tensordict.get(key) for key in self.in_keys), self.centres, **optional)
         tensordict.set(keys.ACTION, action)
         return tensordict

@@ -34,6 +34,7 @@ from torchrl.envs.utils import ExplorationType, exploration_type
 from swarm_rl import keys
 from swarm_rl.core.dynamics import clip_norm, double_integrator, pd_control
 from swarm_rl.core.geometry import safe_norm
+from swarm_rl.core.neighbours import list_pairs
 
 
 def braking_points(positions: torch.Tensor, velocities: torch.Tensor, *, dt: float, kd: float) -> torch.Tensor:
@@ -47,13 +48,10 @@ def graph_pairs(graph: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """The visible pairs of a batch of swarms as flat ``(batch * K + i, batch * K + j)``
     indices, from either graph layout: an adjacency [*B, K, K] bool or neighbour lists
     [*B, K, D] int64 padded with ``K`` (:mod:`swarm_rl.core.neighbours`)."""
+    if graph.dtype != torch.bool:
+        return list_pairs(graph)  # lists never hold the agent itself
     k = graph.shape[-2]
-    if graph.dtype == torch.bool:
-        n, i, j = graph.reshape(-1, k, graph.shape[-1]).nonzero(as_tuple=True)
-    else:
-        lists = graph.reshape(-1, k, graph.shape[-1])
-        n, i, d = (lists < k).nonzero(as_tuple=True)
-        j = lists[n, i, d]
+    n, i, j = graph.reshape(-1, k, graph.shape[-1]).nonzero(as_tuple=True)
     keep = i != j
     return (n * k + i)[keep], (n * k + j)[keep]
 

@@ -120,6 +120,19 @@ def beats(rows: list[dict], a: str, b: str, k: int) -> bool:
     return ra["convergence_rate"] > 0 and ra["mean_time"] < rb["mean_time"]
 
 
+def beats_all(rows: list[dict], policy: str, rivals: list[str]) -> tuple[dict, str]:
+    """``({rival: [K where policy beats it]}, verdict)``: "holds" when it beats every rival at
+    every K of ``rows``, "partly" when at some, else "does not hold" (:func:`beats`)."""
+    ks = sorted({r["num_agents"] for r in rows})
+    won = {b: [k for k in ks if beats(rows, policy, b, k)] for b in rivals}
+    verdict = ("holds" if all(len(v) == len(ks) for v in won.values())
+               else "partly" if any(won.values()) else "does not hold")
+    return won, verdict
+
+
+BEATS_RULE = " (a higher CR, or the same CR and a shorter mean time)"
+
+
 def fmt_cell(r: dict) -> str:
     """``100% [93, 100] / 9.4 [9.0, 9.8]``: CR with its Wilson interval, time with its t-interval."""
     cr = f"{r['convergence_rate']:.0f}% [{r['cr_lo']:.0f}, {r['cr_hi']:.0f}]"

@@ -18,7 +18,15 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from swarm_rl import keys
 from swarm_rl.evaluation.policies import resolve_policy
-from swarm_rl.reproduce.common import Settings, beats, cell, checkpoint_info, evaluate_labelled, markdown_table
+from swarm_rl.reproduce.common import (
+    BEATS_RULE,
+    Settings,
+    beats_all,
+    cell,
+    checkpoint_info,
+    evaluate_labelled,
+    markdown_table,
+)
 from swarm_rl.reproduce.figures import plot_with_intervals, save
 from swarm_rl.tasks import get_task, make_env
 
@@ -141,17 +149,15 @@ def claims(data: dict) -> list[dict]:
     rows, fig = data["rows"], data["figures"][0]
     ks = sorted({r["num_agents"] for r in rows})
     rivals = [*BASELINES, "learned_gn_n0"]
-    won = {b: [k for k in ks if beats(rows, "learned_gn_n25", b, k)] for b in rivals}
+    won, verdict = beats_all(rows, "learned_gn_n25", rivals)
     intent = data["intent"]
     cr = {p: ", ".join(f"{cell(rows, p, k)['convergence_rate']:.0f}" for k in ks) for p in POLICIES}
     return [
         {"claim": "Guided navigation (beyond the paper): the learned n = 25 policy beats the laws without "
                   "messages (local, flocking) and the learned policy without messages (n = 0) at every K.",
-         "verdict": "holds" if all(len(v) == len(ks) for v in won.values())
-         else "partly" if any(won.values()) else "does not hold",
+         "verdict": verdict,
          "evidence": f"CR % at K = {ks}: " + "; ".join(f"{p} {cr[p]}" for p in POLICIES)
-                     + "; n = 25 beats " + ", ".join(f"{b} at K = {won[b]}" for b in rivals)
-                     + " (a higher CR, or the same CR and a shorter mean time)",
+                     + "; n = 25 beats " + ", ".join(f"{b} at K = {won[b]}" for b in rivals) + BEATS_RULE,
          "figure": fig},
         {"claim": "Guided navigation: the n = 2 policy's inflow points to the goal (the paper's intent vector).",
          "verdict": "holds" if intent["p_value"] < 0.01 and intent["within_45"] >= 0.5

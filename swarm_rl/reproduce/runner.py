@@ -38,11 +38,11 @@ def reproduce(out_dir: str | Path, *, sections: list[str] | None = None, setting
     if settings.policies and settings.task is None:
         raise ValueError("--policy needs --task (the task whose table they join)")
     modules = dict(SECTIONS)
-    if settings.task is not None:  # the task's table, alone unless sections are named too
-        modules[task_table.section_name(settings.task)] = task_table
     names = list(SECTIONS) if sections is None else list(sections)
     if settings.task is not None:  # the task's table: alone, or after the named sections
-        names = [*([] if sections is None else names), task_table.section_name(settings.task)]
+        table = task_table.section_name(settings.task)
+        modules[table] = task_table
+        names = [table] if sections is None else [*names, table]
     unknown = [n for n in names if n not in modules]
     if unknown:
         raise ValueError(f"unknown reproduce section(s) {unknown}; choose from {list(modules)}")

@@ -11,7 +11,15 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from swarm_rl.reproduce.common import Settings, beats, cell, checkpoint_info, evaluate_labelled, markdown_table
+from swarm_rl.reproduce.common import (
+    BEATS_RULE,
+    Settings,
+    beats_all,
+    cell,
+    checkpoint_info,
+    evaluate_labelled,
+    markdown_table,
+)
 from swarm_rl.reproduce.figures import plot_with_intervals
 from swarm_rl.tasks import get_task
 
@@ -59,14 +67,12 @@ def claims(data: dict) -> list[dict]:
     if not data["baselines"]:  # nothing to beat: no claim
         return out
     for label in data["learned"]:
-        won = {b: [k for k in ks if beats(rows, label, b, k)] for b in data["baselines"]}
+        won, verdict = beats_all(rows, label, data["baselines"])
         cr = ", ".join(f"{cell(rows, label, k)['convergence_rate']:.0f}" for k in ks)
         out.append({
-            "claim": f"{data['task']}: {label} beats every baseline ({', '.join(data['baselines']) or 'none'}) "
-                     "at every K.",
-            "verdict": "holds" if all(len(v) == len(ks) for v in won.values())
-            else "partly" if any(won.values()) else "does not hold",
+            "claim": f"{data['task']}: {label} beats every baseline ({', '.join(data['baselines'])}) at every K.",
+            "verdict": verdict,
             "evidence": f"{label} CR % at K = {ks}: {cr}; beats " + "; ".join(f"{b} at K = {v}" for b, v in won.items())
-                        + " (a higher CR, or the same CR and a shorter mean time)",
+                        + BEATS_RULE,
             "figure": data["figures"][0]})
     return out

@@ -134,6 +134,7 @@ class GuidedNavigationEnv(SwarmEnv):
         self.start = check_start(start)
         self.patch_of = check_patch_of(patch_of, num_agents)
         super().__init__(num_agents=num_agents, **kwargs)
+        self._expert_law = EXPERT.bind(self.geometry, self.gains)
 
     def _state_specs(self) -> dict:
         k = self.num_agents
@@ -183,8 +184,7 @@ class GuidedNavigationEnv(SwarmEnv):
         }
 
     def _expert_entries(self, state: TensorDict, failed, previous, graph: torch.Tensor) -> dict:
-        expert = EXPERT.bind(self.geometry, self.gains)
-        label = expert(state["positions"], state["velocities"], state["goal"], graph, self.action_centres)
+        label = self._expert_law(state["positions"], state["velocities"], state["goal"], graph, self.action_centres)
         return {keys.EXPERT_ACTION: label}
 
 

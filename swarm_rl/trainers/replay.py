@@ -103,7 +103,7 @@ class PackedReplayBuffer:
         self.buffer.extend(self.packer.pack(segments).to("cpu"))
 
     def sample(self) -> TensorDict:
-        return self.packer.unpack(self.buffer.sample()).to(self.device)
+        return self.packer.unpack(self.buffer.sample().to(self.device))  # widened on the device: fewer bytes moved
 
     def state_dict(self) -> dict:
         return self.buffer.state_dict()

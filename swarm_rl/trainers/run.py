@@ -32,7 +32,7 @@ from tqdm.auto import tqdm
 from swarm_rl.evaluation import evaluate, format_table, write_results
 from swarm_rl.evaluation.policies import SHIELD_PREFIX
 from swarm_rl.io import checkpoint as ckpt
-from swarm_rl.parallel import available_cpus
+from swarm_rl.parallel import worker_count
 from swarm_rl.tasks import make_env
 from swarm_rl.trainers.collect import make_collection, resolve_workers
 from swarm_rl.trainers.config import training_params, training_starts
@@ -150,7 +150,7 @@ class Run:
         to pay for starting workers), its files and ``policy.pt``."""
         collection.shutdown()
         cfg = self.cfg
-        workers = available_cpus() if cfg.eval.workers == "auto" else cfg.eval.workers
+        workers = worker_count(cfg.eval.workers)
         policies = [*cfg.eval.baselines, "learned", *([f"{SHIELD_PREFIX}learned"] if cfg.eval.shield else [])]
         rows = self.evaluate(list(cfg.eval.final_agents), cfg.eval.final_trials, policies, workers=workers)
         write_results(rows, self.out_dir / "eval")

@@ -17,6 +17,7 @@ from torchrl.envs import Transform
 
 from swarm_rl import keys
 from swarm_rl.core.records import BinGeometry, Gains
+from swarm_rl.experts.policies import present_entries
 from swarm_rl.tasks import get_task
 from swarm_rl.transforms._specs import agent_count, finite, set_agent_entry
 
@@ -69,8 +70,7 @@ class ExpertLabels(Transform):
             if value is None:
                 raise ValueError(f"ExpertLabels({self.task}): the tensordict has no {key!r} (see renames)")
             inputs.append(finite(value, key) if value.is_floating_point() else value)
-        optional = {arg: next_tensordict.get(key, None) for arg, key in self.optional_keys.items()}
-        optional = {arg: value for arg, value in optional.items() if value is not None}
+        optional = present_entries(next_tensordict, self.optional_keys)
         label = self.law(*inputs, self.centres.to(inputs[0].device), **optional)
         next_tensordict.set(self.out_keys[0], label)
         return next_tensordict
