@@ -30,11 +30,11 @@ def _policy(base_env, beta=0.0):
     return net, mixture, TensorDictSequential(make_actor(net), mixture)
 
 
-def _collection(workers, beta=0.0, seed=3):
+def _collection(workers, beta=0.0, seed=3, exploration="random"):
     base = make_env("rendezvous", num_agents=K, batch_size=[E], seed=seed, expert_labels=True)
     net, mixture, policy = _policy(base, beta)
     collection = make_collection(base_env=base, env_kwargs={"expert_labels": True}, inflow_shape=net.inflow_shape,
-                                 policy=policy, steps=T, seed=seed, workers=workers)
+                                 policy=policy, steps=T, seed=seed, workers=workers, exploration=exploration)
     return net, mixture, collection
 
 
@@ -131,7 +131,19 @@ def test_a_killed_two_worker_run_resumes_exactly(tmp_path, train_until_killed):
               resume=True, progress=False)
 
 
+@pytest.mark.parametrize("workers", [1, 2])
+def test_deterministic_exploration_collects_the_learners_most_likely_actions(workers):
+    for exploration, argmax in (("deterministic", True), ("random", False)):
+        _, _, collection = _collection(workers=workers, exploration=exploration)
+        batch = collection.batch(0)
+        collection.shutdown()
+        most_likely = batch.get(keys.LOGITS).argmax(-1)
+        assert torch.equal(batch.get(keys.ACTION), most_likely) is argmax
+
+
 @pytest.mark.parametrize(("override", "rule"), [
+    ("collector.exploration=mode", "collector.exploration"),
+    ("collector.exploration=deterministic stage=finetune init=none", "must be 'random' with stage=finetune"),
     ("collector.workers=0", "collector.workers"), ("collector.workers=many", "collector.workers"),
     ("collector.workers=6", "env.num_envs = 5"), ("collector.backend=mpi", "collector.backend"),
     ("collector.workers=2 collector.backend=ray", "divide env.num_envs"), ("eval.workers=0", "eval.workers"),

@@ -137,3 +137,13 @@ def test_ppo_gradient_reaches_the_message_outflow_through_the_unroll():
     loss_fn(segments)["loss_objective"].backward()
     last = net.mlp[-1].weight.grad  # rows P onward produce the outflow: they reach the loss only via messages
     assert last[: base.num_bins].abs().sum() > 0 and last[base.num_bins :].abs().sum() > 0
+
+
+@pytest.mark.parametrize("task", ["rendezvous", "particle_assignment", "guided_navigation"])
+def test_each_shipped_finetune_config_starts_from_a_shipped_checkpoint_of_its_task(task, monkeypatch):
+    from pathlib import Path
+
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])  # the config's init is relative to the repository
+    cfg = load_config([f"task={task}", "stage=finetune"])
+    state = ckpt.load(cfg.init)
+    assert state["task"] == task

@@ -8,7 +8,7 @@
 # Every field is documented in swarm_rl/trainers/config.py.
 task: particle_assignment
 stage: finetune
-init: checkpoints/particle_assignment_n25.pt
+init: checkpoints/particle_assignment_n25_sampled_dagger.pt  # the imitation policy these settings started from
 seed: 0
 comm_size: 25
 env:

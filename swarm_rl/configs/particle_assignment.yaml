@@ -12,9 +12,19 @@ model:
   input_norm: normalized
 loss:
   segment_length: 3
+  # "hold" labels weigh half: where the policy cannot tell whether to hold or to move (the
+  # expert's way out of a deadlock), it moves; K = 20 89% -> 97%, K = 50 20% -> 76%
+  hold_weight: 0.5
 collector:
   steps_per_batch: 48
   beta: 0.0
+  # collect with the learner's most likely action (what evaluate and a robot run), so the
+  # states where it stops short of covering every target are labelled; with DAgger
+  # aggregation (buffer) these two lifted K = 20 from 73% to 89% (docs/guide.md, issue 12)
+  exploration: deterministic
+buffer:
+  capacity: 8000
+  batch_size: 32
 train:
   iterations: 1500
   lr: 1.0e-3

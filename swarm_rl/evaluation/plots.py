@@ -8,8 +8,18 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.ticker import NullFormatter, ScalarFormatter  # noqa: E402
 
 from swarm_rl.tasks import get_task  # noqa: E402
+
+
+def label_agent_axis(ax, ks) -> None:
+    """A logarithmic K axis labelled at the measured K values only (plain numbers, no minor
+    tick labels, which overlap on a short log axis)."""
+    ax.set_xscale("log")
+    ax.set_xticks(sorted(set(ks)))
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    ax.xaxis.set_minor_formatter(NullFormatter())
 
 
 def plot_results(rows: list[dict], path: str | Path) -> Path:
@@ -27,10 +37,10 @@ def plot_results(rows: list[dict], path: str | Path) -> Path:
             ax_cr.plot(k, [r["convergence_rate"] for r in cell], marker="o", label=label)
     time_name = get_task(tasks[0]).time_name if len(tasks) == 1 else "time"
     ax_t.set(xlabel="number of agents K", ylabel=f"{time_name} [steps] (successful trials)",
-             xscale="log", title="completion time")
-    ax_cr.set(xlabel="number of agents K", ylabel="convergence rate [%]", xscale="log",
-              ylim=(-5, 105), title="convergence rate")
+             title="completion time")
+    ax_cr.set(xlabel="number of agents K", ylabel="convergence rate [%]", ylim=(-5, 105), title="convergence rate")
     for ax in (ax_t, ax_cr):
+        label_agent_axis(ax, [r["num_agents"] for r in rows])
         ax.grid(alpha=0.3)
         ax.legend()
     path = Path(path)

@@ -10,6 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from swarm_rl.evaluation.plots import label_agent_axis  # noqa: E402
 from swarm_rl.evaluation.render import draw_frame  # noqa: E402
 
 
@@ -33,12 +34,13 @@ def plot_with_intervals(rows: list[dict], path: str | Path, *, policies: list[st
                                     [max(0.0, r["cr_hi"] - c) for c, r in zip(cr, cells)]],
                        marker="o", capsize=3, label=name)
     ax_t.set(xlabel="number of agents K", ylabel=f"{time_name} [steps] (successful trials)",
-             xscale="log", yscale="log", title="completion time (95% t-interval)")
+             yscale="log", title="completion time (95% t-interval)")
     if means:
         ax_t.set_ylim(0.7 * min(means), 1.5 * max(means))
-    ax_cr.set(xlabel="number of agents K", ylabel="convergence rate [%]", xscale="log",
-              ylim=(-5, 105), title="convergence rate (95% Wilson interval)")
+    ax_cr.set(xlabel="number of agents K", ylabel="convergence rate [%]", ylim=(-5, 105),
+              title="convergence rate (95% Wilson interval)")
     for ax in (ax_t, ax_cr):
+        label_agent_axis(ax, [r["num_agents"] for r in rows if r["policy"] in policies])
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     if title:

@@ -30,6 +30,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.envs import Compose, InitTracker, TransformedEnv
+from torchrl.envs.utils import ExplorationType
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from swarm_rl.tasks import make_env
@@ -37,6 +38,7 @@ from swarm_rl.modules.policy import message_primer
 from swarm_rl.parallel import available_cpus
 
 BACKENDS = ("local", "ray")
+EXPLORATIONS = {"random": ExplorationType.RANDOM, "deterministic": ExplorationType.DETERMINISTIC}
 
 
 def resolve_workers(value, *, num_envs: int, resumed: int | None = None, cpus: int | None = None) -> int:
@@ -142,17 +144,22 @@ def make_collection(
     ray_address: str | None = None,
     threads: int = 1,
     device: torch.device | str = "cpu",
+    exploration: str = "random",
 ) -> Collection:
     """The collection of a run on ``base_env`` (``num_envs`` swarms seeded ``seed``).
 
     ``env_kwargs``: what ``base_env`` was built with besides task, K, batch and seed (plain
     containers: the workers rebuild their shares from it). ``workers = 1`` collects on
     ``base_env`` itself, on ``device``; otherwise ``base_env`` only describes the run, and
-    the workers simulate on the CPU (a GPU run collects with one worker)."""
+    the workers simulate on the CPU (a GPU run collects with one worker). ``exploration``:
+    how the learner acts, ``"random"`` (sampled) or ``"deterministic"`` (most likely action)."""
     if backend not in BACKENDS:
         raise ValueError(f"config field collector.backend must be one of {BACKENDS}, got {backend!r}")
+    if exploration not in EXPLORATIONS:
+        raise ValueError(f"config field collector.exploration must be one of {tuple(EXPLORATIONS)}, "
+                         f"got {exploration!r}")
     num_envs = base_env.batch_size[0]
-    common = dict(total_frames=-1, reset_at_each_iter=True)
+    common = dict(total_frames=-1, reset_at_each_iter=True, exploration_type=EXPLORATIONS[exploration])
     if backend == "local" and workers == 1:
         collector = Collector(training_env(base_env, inflow_shape, device=device), policy,
                               frames_per_batch=num_envs * steps, device=device,

@@ -18,6 +18,7 @@ from omegaconf.errors import OmegaConfBaseException
 from swarm_rl.devices import check_device
 from swarm_rl.envs.starts import START_OPTIONS
 from swarm_rl.tasks import get_task, task_names
+from swarm_rl.trainers.collect import EXPLORATIONS
 
 STAGES = ("imitation", "finetune")
 
@@ -53,6 +54,11 @@ class CollectorSection:
     steps_per_batch: int = 48  # steps per swarm in one collector batch; each batch starts from resets
     beta: float = 0.0  # probability that the expert's action is executed (per swarm and step)
     beta_decay: float = 1.0  # beta is multiplied by this after every batch
+    # the learner's actions while collecting: "random" (sampled from its distribution, the
+    # paper's DAgger) or "deterministic" (its most likely action, what evaluate and a robot
+    # run, so DAgger labels the states where the deployed policy goes wrong, e.g. a swarm that
+    # stopped short of covering every target). PPO needs "random". (trainers/collect.py)
+    exploration: str = "random"
     # collection processes: 1 (default) = one process, the collector and the results of
     # swarm-rl before workers existed, bit for bit; "auto" = every available core (at most
     # env.num_envs). W > 1 splits the env.num_envs swarms over W workers (10 over 2: 5 + 5)
@@ -79,6 +85,9 @@ class BufferSection:
 @dataclass
 class LossSection:
     segment_length: int = 6  # l: steps back-propagated through the messages
+    # weight of the cross-entropy terms whose expert label is "hold" (action 0), the others'
+    # being 1; below 1 a policy unsure whether to hold or move moves (objectives/imitation.py)
+    hold_weight: float = 1.0
 
 
 @dataclass
@@ -176,10 +185,14 @@ def _check(cfg: DictConfig) -> None:
     need(len(cfg.model.hidden) >= 1 and all(isinstance(h, int) and h >= 1 for h in cfg.model.hidden),
          "model.hidden", "must be a non-empty list of positive integers")
     need(cfg.loss.segment_length >= 1, "loss.segment_length", "must be >= 1")
+    need(cfg.loss.hold_weight > 0, "loss.hold_weight", "must be > 0")
     need(cfg.collector.steps_per_batch % cfg.loss.segment_length == 0, "collector.steps_per_batch",
          f"must be a multiple of loss.segment_length ({cfg.loss.segment_length})")
     need(0.0 <= cfg.collector.beta <= 1.0, "collector.beta", "must lie in [0, 1]")
     need(0.0 <= cfg.collector.beta_decay <= 1.0, "collector.beta_decay", "must lie in [0, 1]")
+    need(cfg.collector.exploration in EXPLORATIONS, "collector.exploration", f"must be one of {tuple(EXPLORATIONS)}")
+    need(cfg.stage != "finetune" or cfg.collector.exploration == "random", "collector.exploration",
+         "must be 'random' with stage=finetune (PPO learns from sampled actions)")
     workers = cfg.collector.workers
     need(workers == "auto" or (type(workers) is int and 1 <= workers <= cfg.env.num_envs), "collector.workers",
          f"must be 'auto' or an integer in [1, env.num_envs = {cfg.env.num_envs}]")

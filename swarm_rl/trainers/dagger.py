@@ -53,7 +53,7 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
                                comm_size=cfg.comm_size, **cfg.model).to(run.device)  # initialised on the CPU
     mixture = ExpertMixture(cfg.collector.beta)
     collection = run.collection(TensorDictSequential(make_actor(net), mixture), inflow_shape=net.inflow_shape)
-    loss_fn = ImitationLoss(net)
+    loss_fn = ImitationLoss(net, hold_weight=cfg.loss.hold_weight)
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.train.lr)
     buffer = None
     if cfg.buffer.capacity:

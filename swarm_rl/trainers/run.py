@@ -83,7 +83,7 @@ class Run:
         return make_collection(base_env=self.env, env_kwargs=self.env_kwargs, inflow_shape=inflow_shape,
                                policy=policy, steps=c.steps_per_batch, seed=self.cfg.seed, workers=self.workers,
                                backend=c.backend, ray_address=c.ray_address, threads=self.cfg.train.threads,
-                               device=self.device)
+                               device=self.device, exploration=c.exploration)
 
     def restore(self, net, optimizer, modules: Mapping[str, torch.nn.Module] | None = None) -> int:
         """Load the resumed checkpoint into ``net``, ``optimizer``, ``modules`` (by checkpoint
