@@ -259,3 +259,18 @@ def test_a_killed_ray_worker_is_retried_and_resumes(ray_cluster, tmp_path):
     straight = tmp_path / "straight"
     train(load_config([*run.overrides[:-1], f"logger.out_dir={straight}"]), progress=False)
     _assert_same_weights(_weights(run.out_dir / "policy.pt"), _weights(straight / "policy.pt"))
+
+
+def test_a_run_folder_written_before_a_config_field_existed_is_still_the_same_run(local_sweep, tmp_path):
+    out = tmp_path / "out"
+    runs = expand(load_sweep(local_sweep["config"]), out)
+    run_file = runs[0].out_dir / "run.json"
+    runs[0].out_dir.mkdir(parents=True)
+    older = json.loads(json.dumps({"config": runs[0].config}))
+    del older["config"]["loss"]["hold_weight"]  # a field added later, at its default
+    run_file.write_text(json.dumps(older))
+    assert state(runs[0]) == "new"
+    older["config"]["loss"]["hold_weight"] = 0.5  # but another value is another run
+    run_file.write_text(json.dumps(older))
+    with pytest.raises(ValueError, match="loss.hold_weight: 1.0 here, 0.5 there"):
+        state(runs[0])

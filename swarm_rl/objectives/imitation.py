@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase
@@ -25,13 +27,14 @@ class ImitationLoss(LossModule):
 
     def __init__(self, net: DistributedPolicyNet, *, hold_weight: float = 1.0):
         super().__init__()
-        if not hold_weight > 0:
-            raise ValueError(f"hold_weight must be > 0, got {hold_weight!r}")
+        if not (math.isfinite(hold_weight) and hold_weight > 0):
+            raise ValueError(f"hold_weight must be a finite number > 0, got {hold_weight!r}")
         self.net = net
-        self.class_weight = None  # plain mean
+        weight = None  # the plain mean
         if hold_weight != 1.0:
-            self.class_weight = torch.ones(net.num_bins, device=next(net.parameters()).device)
-            self.class_weight[0] = hold_weight
+            weight = torch.ones(net.num_bins, device=next(net.parameters()).device)
+            weight[0] = hold_weight
+        self.register_buffer("class_weight", weight, persistent=False)  # follows the loss's .to()
 
     @property
     def in_keys(self):

@@ -18,13 +18,27 @@ import sys
 import time
 from pathlib import Path
 
+from omegaconf import OmegaConf
+
 from swarm_rl.sweep.spec import OWNED, Run
+from swarm_rl.trainers.config import TrainConfig
 
 RUN_FILE, DONE_FILE = "run.json", "done.json"
 
 
+def _with_defaults(config: dict, defaults: dict) -> dict:
+    """``config`` with the fields it lacks taken from ``defaults`` (nested sections too)."""
+    filled = {**defaults, **config}
+    for key, value in defaults.items():
+        if isinstance(value, dict) and isinstance(config.get(key), dict):
+            filled[key] = _with_defaults(config[key], value)
+    return filled
+
+
 def _comparable(config: dict) -> dict:
-    """A run's config without its folder (a sweep's folder may move)."""
+    """A run's config without its folder (a sweep's folder may move), a field added to the
+    schema after the run started taking its default (what that run ran with)."""
+    config = _with_defaults(config, OmegaConf.to_container(OmegaConf.structured(TrainConfig)))
     logger = {k: v for k, v in config.get("logger", {}).items() if k != OWNED.split(".")[1]}
     return {**config, "logger": logger}
 

@@ -9,6 +9,7 @@ an error naming the field.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
@@ -185,7 +186,8 @@ def _check(cfg: DictConfig) -> None:
     need(len(cfg.model.hidden) >= 1 and all(isinstance(h, int) and h >= 1 for h in cfg.model.hidden),
          "model.hidden", "must be a non-empty list of positive integers")
     need(cfg.loss.segment_length >= 1, "loss.segment_length", "must be >= 1")
-    need(cfg.loss.hold_weight > 0, "loss.hold_weight", "must be > 0")
+    need(math.isfinite(cfg.loss.hold_weight) and cfg.loss.hold_weight > 0, "loss.hold_weight",
+         "must be a finite number > 0")
     need(cfg.collector.steps_per_batch % cfg.loss.segment_length == 0, "collector.steps_per_batch",
          f"must be a multiple of loss.segment_length ({cfg.loss.segment_length})")
     need(0.0 <= cfg.collector.beta <= 1.0, "collector.beta", "must lie in [0, 1]")
