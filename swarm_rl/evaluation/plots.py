@@ -42,8 +42,8 @@ def plot_results(rows: list[dict], path: str | Path) -> Path:
     for ax in (ax_t, ax_cr):
         label_agent_axis(ax, [r["num_agents"] for r in rows])
         ax.grid(alpha=0.3)
-        ax.legend()
+        ax.legend(fontsize=8)
     path = Path(path)
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, bbox_inches="tight")  # long policy names (checkpoint paths) stay in
     plt.close(fig)
     return path
