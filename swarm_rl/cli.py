@@ -93,8 +93,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("evaluate", help="compare policies across swarm sizes")
     _common(ev)
-    ev.add_argument("--policies", help="comma-separated policy names or checkpoint files "
-                    "(default: the task's control laws, e.g. rendezvous centralized,circumcenter,averaging)")
+    ev.add_argument("--policies", help="comma-separated policy names or checkpoint files, each optionally "
+                    "behind the connectivity shield and/or the task's guard (shield:NAME, guard:NAME, "
+                    "shield:guard:NAME) (default: the task's control laws, e.g. rendezvous "
+                    "centralized,circumcenter,averaging)")
     ev.add_argument("--agents", type=_int_list, help="comma-separated K values "
                     "(default: the task's, e.g. 10,20,50,100; particle assignment 2,5,10,20)")
     ev.add_argument("--trials", type=int, default=25, help="episodes per policy and K")
@@ -119,7 +121,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     rd = sub.add_parser("render", help="draw one episode as a GIF and a PNG of chosen frames")
     _common(rd)
-    rd.add_argument("--policy", default="centralized")
+    rd.add_argument("--policy", default="centralized", help="a policy name or checkpoint file, optionally "
+                    "shield:, guard: or shield:guard: in front (default centralized)")
     rd.add_argument("--agents", type=int, default=20, help="K")
     rd.add_argument("--out", type=Path, default=Path("outputs/episode.gif"), help="GIF path")
     rd.add_argument("--frames", type=_int_list, help="steps drawn in the PNG (default: 4 spread over the episode)")

@@ -33,3 +33,7 @@ eval:
   agents: [10]
   final_agents: [2, 5, 10, 15, 20]
   baselines: [centralized]
+  # the final table also runs guard:learned (swarm_rl/experts/guard.py): an agent that holds
+  # while it sees an uncovered target and no agent nearer to it heads for it, one that alone
+  # covers a target and sees no uncovered one stays on it (docs/guide.md, "The guard")
+  guard: true

@@ -12,10 +12,11 @@
 # (goal_hold: 0), every policy met and then drove away together (hold 0% at K = 10-100,
 # drift 9-23 d_lim over 300 steps); with goal_hold: 20, hold 100% with drift <= 0.12 and the
 # same t_RV (README, "Controller checks").
-# The final table also evaluates the policy behind the connectivity shield (eval.shield:
-# shield:learned, swarm_rl/experts/shield.py), the way to run it on robots: alone it splits
-# elongated, ring and large swarms, behind the shield none (docs/guide.md, "The
-# connectivity shield"). Training itself is unchanged.
+# The final table also evaluates the policy behind the connectivity shield and the task's
+# guard (eval.shield, eval.guard: shield:guard:learned, swarm_rl/experts/shield.py, guard.py),
+# the way to run it on robots: alone it splits elongated, ring and large swarms, behind the
+# shield none; the guard moves the agents that hold while they see a neighbour beyond eps
+# (docs/guide.md, "The connectivity shield", "The guard"). Training is unchanged.
 # Every field is documented in swarm_rl/trainers/config.py.
 task: rendezvous
 seed: 0
@@ -45,4 +46,5 @@ eval:
   agents: [10]
   final_agents: [10, 20, 50, 100]
   baselines: [centralized, circumcenter]
-  shield: true  # the final table also runs shield:learned (no visibility link of the start breaks)
+  shield: true  # the final table also runs shield:guard:learned (no visibility link of the start breaks)
+  guard: true  # ... and no agent holds while it sees a neighbour beyond eps

@@ -5,7 +5,8 @@ A :class:`Task` names the :class:`~swarm_rl.envs.SwarmEnv` subclass that simulat
 declares what the layers above need without testing the task's name: the expert and the
 baselines as control laws (:class:`LawSpec`), the names of the observation blocks (export
 metadata), the name of the goal time, which faults and training starts it supports, what
-a centralized critic reads, how a frame is drawn, and its default configs.
+a centralized critic reads, how a frame is drawn, its guard law (what the
+guard corrects a policy with) and its default configs.
 """
 
 from __future__ import annotations
@@ -66,6 +67,10 @@ class Task:
         env: the environment class.
         expert: the centralized expert (policy name ``"centralized"``, the training labels).
         baselines: further named control laws (distributed baselines).
+        guard: the guard law (:mod:`swarm_rl.experts.guard`): ``law(*in_keys, centres,
+            action=..., eps=env.eps, **params)`` -> [*B, K], the policy's ``action`` except
+            where the agent's own view shows it wrong; ``None``: the task has no guard
+            (``guard:NAME`` is refused).
         observation_blocks: names of the ``P``-wide blocks of an agent's observation.
         time_name: the goal time's symbol in tables and plots (``t_RV``).
         agents: the swarm sizes ``swarm-rl evaluate`` uses by default.
@@ -86,6 +91,7 @@ class Task:
     env: type
     expert: LawSpec
     baselines: Mapping[str, LawSpec] = field(default_factory=dict)
+    guard: LawSpec | None = None
     observation_blocks: tuple[str, ...] = ("agents",)
     time_name: str = "t"
     agents: tuple[int, ...] = (10, 20, 50, 100)

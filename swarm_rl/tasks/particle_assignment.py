@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from swarm_rl import keys
 from swarm_rl.envs.particle_assignment import ParticleAssignmentEnv
+from swarm_rl.experts.guard import assignment_guard
 from swarm_rl.experts.laws import assignment_expert
 from swarm_rl.tasks.base import CONFIG_DIR, LawSpec, Task
 
@@ -24,6 +25,7 @@ TASK = Task(
     name="particle_assignment",
     env=ParticleAssignmentEnv,
     expert=LawSpec(assignment_expert, (keys.POSITIONS, keys.TARGETS)),
+    guard=LawSpec(assignment_guard, (keys.POSITIONS, keys.TARGETS, keys.ADJACENCY), params=("d_lim",)),
     observation_blocks=("agents", "covered_targets", "uncovered_targets"),
     time_name="t_PA",
     agents=(2, 5, 10, 20),

@@ -11,10 +11,12 @@ registered at run time in the parent.
 from __future__ import annotations
 
 import inspect
+from functools import partial
 from importlib.metadata import entry_points
 
 from swarm_rl import keys
 from swarm_rl.envs import SwarmEnv
+from swarm_rl.experts.guard import Guard
 from swarm_rl.experts.policies import LawPolicy
 from swarm_rl.tasks.base import Task
 
@@ -96,8 +98,25 @@ def make_policy(name: str, env) -> LawPolicy:
     if name not in available:
         raise ValueError(f"unknown policy {name!r} for task {env.task!r}; available: {', '.join(available)}")
     spec = available[name]
-    in_keys = spec.in_keys
-    if getattr(env, "sparse", False):
-        in_keys = tuple(keys.NEIGHBOURS if key == keys.ADJACENCY else key for key in in_keys)
-    return LawPolicy(spec.bind(env.geometry, env.gains), in_keys, centres=env.action_centres, name=name,
-                     optional_keys=spec.optional_keys)
+    return LawPolicy(spec.bind(env.geometry, env.gains), _graph_keys(spec, env), centres=env.action_centres,
+                     name=name, optional_keys=spec.optional_keys)
+
+
+def make_guard(policy, env) -> Guard:
+    """``policy`` behind the guard of ``env``'s task (:mod:`swarm_rl.experts.guard`); a
+    ValueError for a task without a guard law."""
+    spec = get_task(env.task).guard
+    if spec is None:
+        with_law = [name for name in task_names() if get_task(name).guard is not None]
+        raise ValueError(f"task {env.task!r} has no guard law (guard:); "
+                         f"tasks with one: {', '.join(with_law)}")
+    law = partial(spec.bind(env.geometry, env.gains), eps=env.eps)
+    return Guard(policy, law, _graph_keys(spec, env), centres=env.action_centres,
+                      optional_keys=spec.optional_keys)
+
+
+def _graph_keys(spec, env) -> tuple:
+    """A law's in-keys on ``env``: the neighbour lists for the adjacency on the sparse layout."""
+    if not getattr(env, "sparse", False):
+        return spec.in_keys
+    return tuple(keys.NEIGHBOURS if key == keys.ADJACENCY else key for key in spec.in_keys)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from swarm_rl import keys
 from swarm_rl.core.geometry import farthest_pair
 from swarm_rl.envs.rendezvous import RendezvousEnv
+from swarm_rl.experts.guard import rendezvous_guard
 from swarm_rl.experts.laws import averaging_law, circumcenter_law, rendezvous_expert
 from swarm_rl.tasks.base import CONFIG_DIR, LawSpec, Task
 
@@ -27,6 +28,7 @@ TASK = Task(
         "circumcenter": LawSpec(circumcenter_law, (keys.POSITIONS, keys.ADJACENCY), _MEASURED),
         "averaging": LawSpec(averaging_law, (keys.POSITIONS, keys.ADJACENCY), _MEASURED),
     },
+    guard=LawSpec(rendezvous_guard, (keys.POSITIONS, keys.ADJACENCY), _MEASURED),
     observation_blocks=("agents",),
     time_name="t_RV",
     agents=(10, 20, 50, 100),

@@ -129,6 +129,9 @@ class EvalSection:
     # the final table also runs the learned policy behind the connectivity shield
     # ("shield:learned", swarm_rl/experts/shield.py: no visibility link of the start breaks)
     shield: bool = False
+    # ... and behind the task's guard ("guard:learned", or "shield:guard:learned" with
+    # shield; swarm_rl/experts/guard.py: no agent holds where its own view shows work left)
+    guard: bool = False
 
 
 @dataclass
@@ -222,6 +225,8 @@ def _check(cfg: DictConfig) -> None:
     need(cfg.eval.trials >= 1 and cfg.eval.final_trials >= 1, "eval.trials", "must be >= 1")
     need(cfg.eval.workers == "auto" or (type(cfg.eval.workers) is int and cfg.eval.workers >= 1), "eval.workers",
          "must be 'auto' or an integer >= 1")
+    need(not cfg.eval.guard or get_task(cfg.task).guard is not None, "eval.guard",
+         f"must be false: the {cfg.task} task has no guard law (swarm_rl/experts/guard.py)")
     need(cfg.logger.backend in ("csv", "tensorboard", "none"), "logger.backend",
          "must be 'csv', 'tensorboard' or 'none'")
     need(cfg.logger.checkpoint_interval >= 1, "logger.checkpoint_interval", "must be >= 1")

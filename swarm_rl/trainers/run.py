@@ -30,7 +30,7 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
 from swarm_rl.evaluation import evaluate, format_table, write_results
-from swarm_rl.evaluation.policies import SHIELD_PREFIX
+from swarm_rl.evaluation.policies import GUARD_PREFIX, SHIELD_PREFIX
 from swarm_rl.io import checkpoint as ckpt
 from swarm_rl.parallel import worker_count
 from swarm_rl.tasks import make_env
@@ -151,7 +151,9 @@ class Run:
         collection.shutdown()
         cfg = self.cfg
         workers = worker_count(cfg.eval.workers)
-        policies = [*cfg.eval.baselines, "learned", *([f"{SHIELD_PREFIX}learned"] if cfg.eval.shield else [])]
+        wrappers = (SHIELD_PREFIX if cfg.eval.shield else "") + (GUARD_PREFIX if cfg.eval.guard else "")
+        deployed = f"{wrappers}learned"  # as a robot runs it
+        policies = [*cfg.eval.baselines, "learned", *([deployed] if wrappers else [])]
         rows = self.evaluate(list(cfg.eval.final_agents), cfg.eval.final_trials, policies, workers=workers)
         write_results(rows, self.out_dir / "eval")
         ckpt.export_policy(ckpt.load(self.checkpoint_path), self.out_dir / "policy.pt")

@@ -1,0 +1,164 @@
+"""The guard: a learned action is replaced where the agent's own view proves it wrong.
+
+A learned policy can stop short: a rendezvous swarm compact but still wider than ``eps``
+whose agents all choose "hold" (the 10:1 line starts behind the shield), or a particle
+assignment where an uncovered target sits a few hundredths beyond ``eps`` from the agents
+that see it, every one of them covering another target and holding (the deadlocks of
+docs/guide.md). And it can walk away from work done: an agent that alone covers a target
+leaves it after every target is covered. A task's *guard law* reads what one agent senses
+and the policy's action, and returns the action the agent takes: the policy's, except
+where the agent's view shows that action to be wrong. Everything else the policy does is
+kept.
+
+- Rendezvous (:func:`rendezvous_guard`): an agent that holds while it sees a neighbour
+  farther than ``eps`` (the swarm has not met) takes the circumcenter law's action (the
+  SEC centre of itself and its neighbours). A met swarm is never touched.
+- Particle assignment (:func:`assignment_guard`): an agent that holds while it sees an
+  uncovered target, and no visible agent nearer to it, heads for it (the nearest such
+  target). Leaving its own target may uncover that one, which the agent nearest to it then
+  takes: the chain of reassignments the bottleneck expert makes at once, one link at a
+  time. And an agent that alone covers a target and sees no uncovered one stays on its
+  target (heads for it), whatever the policy chose: with every target in sight covered it
+  has nothing to gain by leaving.
+
+Put the connectivity shield outside the guard (``shield:guard:NAME``): the guard's actions
+are then filtered like the policy's.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from swarm_rl import keys
+from swarm_rl.core.geometry import nearest_action, safe_norm
+from swarm_rl.core.neighbours import radius_pairs
+from swarm_rl.experts.laws import circumcenter_law, local_view
+from swarm_rl.experts.policies import present_entries
+
+
+def hold_action(centres: torch.Tensor) -> int:
+    """Index of "hold", the action centre at the origin; a ValueError unless there is one."""
+    hold = (safe_norm(centres) == 0).nonzero().flatten()
+    if hold.numel() != 1:
+        raise ValueError(f"a guard needs exactly one 'hold' action (a zero action centre), found {hold.numel()}")
+    return int(hold)
+
+
+def rendezvous_guard(
+    positions: torch.Tensor,
+    graph: torch.Tensor,
+    centres: torch.Tensor,
+    *,
+    action: torch.Tensor,
+    eps: float,
+    relative: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """``action``, except that an agent holding while it sees a neighbour farther than
+    ``eps`` (the swarm's diameter then exceeds ``eps``) takes the circumcenter law's action.
+
+    positions [*B, K, 2], graph: adjacency [*B, K, K] bool or neighbour lists [*B, K, D],
+    centres [P, 2], action [*B, K] the policy's, relative: measured offsets as in
+    :func:`~swarm_rl.experts.laws.circumcenter_law` -> [*B, K] int64
+    """
+    offsets, seen = local_view(positions, graph, relative)
+    stalled = (action == hold_action(centres)) & ((safe_norm(offsets) > eps) & seen).any(-1)  # [*B, K]
+    if not stalled.any():
+        return action
+    return torch.where(stalled, circumcenter_law(positions, graph, centres, relative=relative), action)
+
+
+def assignment_guard(
+    positions: torch.Tensor,
+    targets: torch.Tensor,
+    graph: torch.Tensor,
+    centres: torch.Tensor,
+    *,
+    action: torch.Tensor,
+    eps: float,
+    d_lim: float,
+) -> torch.Tensor:
+    """``action``, except for two kinds of agents (module docstring):
+
+    - holding, it sees (within ``d_lim``) an uncovered target (no agent within ``eps``) to
+      which none of its visible neighbours is nearer: it heads for the nearest such target;
+    - it alone covers a target and sees no uncovered one: it heads for that target (the
+      nearest, if it alone covers several).
+
+    positions [*B, K, 2], targets [*B, M, 2], graph: adjacency [*B, K, K] bool or neighbour
+    lists [*B, K, D], centres [P, 2], action [*B, K] the policy's -> [*B, K] int64. Every test
+    uses what the agent senses while ``2 eps <= d_lim`` (the defaults: 0.7 <= 1): the agents
+    that could cover a target it covers are then within its sight. Work grows with the agent-target pairs within
+    ``max(d_lim, eps)`` times the neighbours per agent, not ``K^2 M``.
+    """
+    flat = positions.shape[:-1].numel()
+    pairs = radius_pairs(positions, targets, radius=max(d_lim, eps))
+    gap = torch.stack([pairs.dx, pairs.dy], dim=-1)  # [E, 2] target - agent
+    covering = pairs.sq < eps * eps
+    coverers = torch.zeros(targets.shape[:-1].numel(), dtype=torch.int64, device=positions.device)
+    coverers.index_add_(0, pairs.col[covering], torch.ones_like(pairs.col[covering]))
+    uncovered = (coverers[pairs.col] == 0) & (pairs.sq <= d_lim * d_lim)  # [E] an uncovered target it sees
+    sole = covering & (coverers[pairs.col] == 1)  # [E] a target it alone covers
+
+    sees_uncovered = torch.zeros(flat, dtype=torch.bool, device=positions.device)
+    sees_uncovered[pairs.row[uncovered]] = True
+    keep, keep_to = _nearest_per_agent(pairs.row[sole], gap[sole], flat)
+    keep &= ~sees_uncovered
+
+    offsets, seen = local_view(positions, graph, None)  # [*B, K, N, 2] self + neighbours
+    n = offsets.shape[-2]
+    row, to = pairs.row[uncovered], gap[uncovered]
+    others = safe_norm(to.unsqueeze(-2) - offsets.reshape(-1, n, 2)[row])  # [E', N] each seen agent's distance
+    first = ~((others < safe_norm(to).unsqueeze(-1)) & seen.reshape(-1, n)[row]).any(-1)  # nobody it sees is nearer
+    go, go_to = _nearest_per_agent(row[first], to[first], flat)
+    go &= (action == hold_action(centres)).reshape(-1)
+
+    heading = torch.where(keep.unsqueeze(-1), keep_to, go_to)
+    moved = nearest_action(heading, centres).view(action.shape)
+    return torch.where((keep | go).view(action.shape), moved, action)
+
+
+def _nearest_per_agent(row: torch.Tensor, offset: torch.Tensor, num_agents: int):
+    """Of the offsets [E, 2] listed per agent (flat index ``row``), each agent's shortest:
+    (has one [A] bool, offset [A, 2], zeros where none). Ties: any of them."""
+    length = safe_norm(offset)
+    nearest = torch.full((num_agents,), torch.inf, dtype=offset.dtype, device=offset.device)
+    nearest.scatter_reduce_(0, row, length, "amin")
+    pick = length == nearest[row]
+    chosen = offset.new_zeros(num_agents, 2)
+    chosen[row[pick]] = offset[pick]
+    return nearest.isfinite(), chosen
+
+
+class Guard(TensorDictModuleBase):
+    """Wraps a policy: its action goes through the task's guard law (module docstring).
+    Reads the global state only to emulate each agent's own sensing, as the laws do.
+
+    Args:
+        policy: the wrapped policy (writes ``("agents", "action")``).
+        law: the task's guard law, its constants bound (``eps`` and the law's ``params``),
+            called as ``law(*[td[key] for key in in_keys], centres, action=..., **optional)``.
+        in_keys: what the law reads (the env's graph key in place of the adjacency).
+        centres: [P, 2] the env's action centres (the one at the origin is "hold").
+        optional_keys: keyword arguments of the law passed when the tensordict holds them.
+    """
+
+    def __init__(self, policy, law, in_keys, *, centres: torch.Tensor, optional_keys=None):
+        super().__init__()
+        self.policy = policy
+        self.law = law
+        self.law_keys = list(in_keys)
+        self.optional_keys = dict(optional_keys or {})
+        self.register_buffer("centres", centres.clone())
+        hold_action(self.centres)  # the laws need one
+        self.in_keys = list(dict.fromkeys([*policy.in_keys, *self.law_keys]))
+        self.out_keys = list(dict.fromkeys([*policy.out_keys, keys.ACTION]))
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tensordict = self.policy(tensordict)
+        optional = present_entries(tensordict, self.optional_keys)
+        action = self.law(*(tensordict.get(key) for key in self.law_keys), self.centres,
+                          action=tensordict.get(keys.ACTION), **optional)
+        tensordict.set(keys.ACTION, action)
+        return tensordict

@@ -1,0 +1,219 @@
+"""The guard: a policy's action is replaced only where the agent's own view shows it wrong."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs.utils import step_mdp
+
+from swarm_rl import keys
+from swarm_rl.core.geometry import nearest_action
+from swarm_rl.core.neighbours import neighbour_view
+from swarm_rl.envs import ParticleAssignmentEnv, RendezvousEnv
+from swarm_rl.evaluation import evaluate
+from swarm_rl.evaluation.policies import resolve_policy
+from swarm_rl.experts.guard import Guard, assignment_guard, hold_action, rendezvous_guard
+from swarm_rl.experts.laws import circumcenter_law
+from swarm_rl.experts.shield import ConnectivityShield
+from swarm_rl.tasks import make_env
+
+EPS_RV, EPS_PA, D_LIM = 0.7, 0.35, 1.0
+
+
+def _centres() -> torch.Tensor:
+    return RendezvousEnv(num_agents=2, batch_size=[1]).action_centres
+
+
+def _hold_index(centres: torch.Tensor) -> int:
+    return int((centres.norm(dim=-1) == 0).nonzero())
+
+
+def _lists(positions: torch.Tensor, env) -> torch.Tensor:
+    return neighbour_view(positions, **env.geometry.as_dict()).neighbours
+
+
+def _adjacency(positions: torch.Tensor) -> torch.Tensor:
+    gap = (positions.unsqueeze(-2) - positions.unsqueeze(-3)).norm(dim=-1)
+    return (gap <= D_LIM) & ~torch.eye(positions.shape[-2], dtype=torch.bool)
+
+
+def _constant(shape, action: int) -> torch.Tensor:
+    return torch.full(shape, action, dtype=torch.int64)
+
+
+def test_rendezvous_guard_moves_exactly_the_holding_agents_that_see_a_neighbour_beyond_eps():
+    centres = _centres()
+    hold, east = hold_action(centres), int(nearest_action(torch.tensor([0.4, 0.0]), centres))
+    positions = torch.tensor([[[0.0, 0.0], [0.4, 0.0], [0.8, 0.0]]])  # diameter 0.8 > eps, all see all
+    adjacency = _adjacency(positions)
+    out = rendezvous_guard(positions, adjacency, centres, action=_constant((1, 3), hold), eps=EPS_RV)
+    law = circumcenter_law(positions, adjacency, centres)
+    assert out[0, 0] == law[0, 0] == east  # towards the middle
+    assert out[0, 2] == law[0, 2] == nearest_action(torch.tensor([-0.4, 0.0]), centres)
+    assert out[0, 1] == hold  # its neighbours are 0.4 away: nothing in its view says otherwise
+    moving = _constant((1, 3), east)
+    assert torch.equal(rendezvous_guard(positions, adjacency, centres, action=moving, eps=EPS_RV), moving)
+    met = positions * 0.5  # diameter 0.4 <= eps: the policy's holds stand
+    assert (rendezvous_guard(met, adjacency, centres, action=_constant((1, 3), hold), eps=EPS_RV) == hold).all()
+
+
+def test_rendezvous_guard_reads_either_graph_layout_alike():
+    env = RendezvousEnv(num_agents=30, batch_size=[6], seed=2, start="line")
+    td = env.reset()
+    positions, hold = td.get(keys.POSITIONS), hold_action(env.action_centres)
+    action = _constant(positions.shape[:-1], hold)
+    dense = rendezvous_guard(positions, td.get(keys.ADJACENCY), env.action_centres, action=action, eps=EPS_RV)
+    sparse = rendezvous_guard(positions, _lists(positions, env), env.action_centres, action=action, eps=EPS_RV)
+    assert torch.equal(dense, sparse)
+    assert (dense != hold).any() and (dense == hold).any()
+
+
+def _assign(agents, targets, graph, action):
+    return assignment_guard(agents, targets, graph, _centres(), action=action, eps=EPS_PA, d_lim=D_LIM)
+
+
+def test_assignment_guard_sends_the_nearest_holding_agent_to_an_uncovered_target_in_sight():
+    centres = _centres()
+    hold = hold_action(centres)
+    holding = _constant((1, 2), hold)
+    agents = torch.tensor([[[0.0, 0.0], [0.3, 0.0]]])
+    targets = torch.tensor([[[0.0, 0.05], [0.75, 0.0]]])  # target 0 covered by both agents, target 1 by nobody
+    both = _adjacency(agents)
+    out = _assign(agents, targets, both, holding)
+    assert out[0, 1] == nearest_action(torch.tensor([0.45, 0.0]), centres)  # the nearer one goes
+    assert out[0, 0] == hold  # it sees agent 1 nearer to the target
+    blind = torch.zeros_like(both)  # nobody sees anybody: each thinks it is the nearest
+    out = _assign(agents, targets, blind, holding)
+    assert out[0, 0] == nearest_action(torch.tensor([0.75, 0.0]), centres) and out[0, 1] != hold
+    far = torch.tensor([[[0.0, 0.05], [1.5, 0.0]]])  # the uncovered target is out of everyone's sight
+    assert torch.equal(_assign(agents, far, both, holding), holding)
+    west = _constant((1, 2), int(nearest_action(torch.tensor([-0.4, 0.0]), centres)))
+    assert (west != hold).all()
+    assert torch.equal(_assign(agents, targets, both, west), west)  # only holds are sent; target 0 is shared
+
+
+def test_assignment_guard_keeps_an_agent_on_the_target_it_alone_covers():
+    centres = _centres()
+    hold = hold_action(centres)
+    agents = torch.tensor([[[0.0, 0.0], [2.0, 0.0]]])
+    targets = torch.tensor([[[0.2, 0.1], [2.0, 0.1]]])  # each agent alone covers one, no target uncovered
+    away = _constant((1, 2), int(nearest_action(torch.tensor([-0.4, 0.0]), centres)))
+    assert (away != hold).all()
+    out = _assign(agents, targets, _adjacency(agents), away)
+    assert out[0, 0] == nearest_action(torch.tensor([0.2, 0.1]), centres)  # back onto its target
+    assert out[0, 1] == nearest_action(torch.tensor([0.0, 0.1]), centres)
+    in_sight = torch.tensor([[[0.2, 0.1], [0.8, 0.0]]])  # agent 0 sees an uncovered target: it may leave
+    out = _assign(agents, in_sight, _adjacency(agents), away)
+    assert out[0, 0] == away[0, 0]
+    assert out[0, 1] == away[0, 1]  # agent 1 covers nothing: not kept
+    three = torch.cat([agents, torch.tensor([[[0.1, 0.1]]])], dim=1)  # a third agent shares agent 0's target
+    goals = torch.cat([targets, torch.tensor([[[2.1, 0.0]]])], dim=1)  # agent 1 alone covers two
+    out = _assign(three, goals, _adjacency(three), _constant((1, 3), int(away[0, 0])))
+    assert out[0, 0] == away[0, 0] and out[0, 2] == away[0, 0]  # target 0 is covered twice: free to go
+    assert out[0, 1] == nearest_action(torch.tensor([0.0, 0.1]), centres)  # the nearer of its two
+
+
+def test_assignment_guard_heads_for_the_nearest_of_its_targets_and_reads_either_layout():
+    centres = _centres()
+    hold = hold_action(centres)
+    agents = torch.tensor([[[0.0, 0.0]]])
+    targets = torch.tensor([[[0.0, 0.9], [-0.5, 0.0]]])  # two uncovered targets in sight
+    out = _assign(agents, targets, torch.zeros(1, 1, 1, dtype=torch.bool), _constant((1, 1), hold))
+    assert out[0, 0] == nearest_action(torch.tensor([-0.5, 0.0]), centres)
+    env = ParticleAssignmentEnv(num_agents=40, batch_size=[5], seed=1)
+    td = env.reset()
+    positions, goals = td.get(keys.POSITIONS), td.get(keys.TARGETS)
+    action = torch.randint(len(centres), positions.shape[:-1], generator=torch.Generator().manual_seed(0))
+    action[:, ::2] = hold
+    dense = _assign(positions, goals, td.get(keys.ADJACENCY), action)
+    sparse = _assign(positions, goals, _lists(positions, env), action)
+    assert torch.equal(dense, sparse)
+    assert (dense != action).any() and (dense == action).any()
+
+
+class Constant(TensorDictModuleBase):
+    """Every agent takes one action."""
+
+    def __init__(self, action: int):
+        super().__init__()
+        self.action = action
+        self.in_keys, self.out_keys = [keys.POSITIONS], [keys.ACTION]
+
+    def forward(self, td):
+        td.set(keys.ACTION, _constant(td.get(keys.POSITIONS).shape[:-1], self.action))
+        return td
+
+
+def _guarded(policy, env) -> Guard:
+    law = resolve_policy("guard:centralized", env)  # the task's law, bound for env
+    return Guard(policy, law.law, law.law_keys, centres=env.action_centres, optional_keys=law.optional_keys)
+
+
+def test_the_guard_module_passes_the_policy_action_through_its_law():
+    env = RendezvousEnv(num_agents=3, batch_size=[1])
+    hold = hold_action(env.action_centres)
+    td = TensorDict({keys.POSITIONS: torch.tensor([[[0.0, 0.0], [0.4, 0.0], [0.8, 0.0]]]),
+                     keys.ADJACENCY: _adjacency(torch.tensor([[[0.0, 0.0], [0.4, 0.0], [0.8, 0.0]]]))},
+                    batch_size=[1])
+    expected = rendezvous_guard(td.get(keys.POSITIONS), td.get(keys.ADJACENCY), env.action_centres,
+                                action=_constant((1, 3), hold), eps=env.eps)
+    assert torch.equal(_guarded(Constant(hold), env)(td.clone()).get(keys.ACTION), expected)
+    moving = next(a for a in range(len(env.action_centres)) if a != hold)
+    assert (_guarded(Constant(moving), env)(td.clone()).get(keys.ACTION) == moving).all()
+
+
+def test_a_holding_policy_behind_the_guard_covers_a_target_in_sight_and_stays():
+    env = ParticleAssignmentEnv(num_agents=1, batch_size=[1], seed=0)
+    policy = _guarded(Constant(hold_action(env.action_centres)), env)
+    td = env.reset()
+    td.set(keys.POSITIONS, td.get(keys.TARGETS) + torch.tensor([0.7, 0.0]))  # sees its target, does not cover it
+    for step in range(60):
+        td = step_mdp(env.step(policy(td)), keep_other=True)
+        if step >= 40:
+            assert (td.get(keys.POSITIONS) - td.get(keys.TARGETS)).norm(dim=-1).max() < env.eps
+
+
+def test_guarded_names_resolve_and_bad_ones_are_refused():
+    env = RendezvousEnv(num_agents=5, batch_size=[2])
+    assert isinstance(resolve_policy("guard:centralized", env), Guard)
+    both = resolve_policy("shield:guard:centralized", env)
+    assert isinstance(both, ConnectivityShield) and isinstance(both.policy, Guard)
+    for bad, message in (("guard:", "guard:"), ("guard:guard:centralized", "guard:"),
+                         ("guard:shield:centralized", "shield:guard:centralized")):
+        with pytest.raises(ValueError, match=message):
+            resolve_policy(bad, env)
+    with pytest.raises(ValueError, match="guided_navigation.*no guard law.*rendezvous"):
+        resolve_policy("guard:centralized", make_env("guided_navigation", num_agents=3, batch_size=[1]))
+
+
+def test_the_guard_leaves_the_expert_alone_through_evaluate():
+    """Wiring through ``evaluate``: the row carries the guarded name, and on these starts the
+    SEC expert never holds where its agents see a neighbour beyond eps, so its rows are
+    unchanged (the rendezvous guard touches holds only)."""
+    rows = evaluate(task="rendezvous", policies=["centralized", "guard:centralized"], agents=[12], trials=6, seed=5,
+                    progress=False)
+    plain, guarded = rows
+    assert guarded["policy"] == "guard:centralized"
+    assert guarded["convergence_rate"] == plain["convergence_rate"] == 100.0
+    assert guarded["mean_time"] == plain["mean_time"]
+
+
+def test_the_training_final_table_runs_the_guarded_policy(tmp_path):
+    from swarm_rl.trainers.config import load_config
+    from swarm_rl.trainers.dagger import train
+
+    tiny = ["task=particle_assignment", "env.num_agents=3", "env.num_envs=2", "collector.steps_per_batch=6",
+            "loss.segment_length=3", "model.hidden=[8]", "comm_size=2", "eval.interval=0", "eval.final_agents=[3]",
+            "eval.final_trials=2", "logger.backend=none", "train.iterations=1", "eval.workers=1",
+            "buffer.capacity=0"]
+    assert load_config(["task=particle_assignment"]).eval.guard  # the particle-assignment default
+    rows = train(load_config([*tiny, f"logger.out_dir={tmp_path}"]), progress=False)["rows"]
+    assert [r["policy"] for r in rows] == ["centralized", "learned", "guard:learned"]
+    rendezvous = [t for t in tiny if not t.startswith(("task=", "buffer."))] + ["eval.baselines=[centralized]"]
+    assert load_config([]).eval.guard and load_config([]).eval.shield  # the rendezvous default
+    rows = train(load_config([*rendezvous, f"logger.out_dir={tmp_path / 'rv'}"]), progress=False)["rows"]
+    assert [r["policy"] for r in rows] == ["centralized", "learned", "shield:guard:learned"]
+    with pytest.raises(ValueError, match="eval.guard.*guided_navigation"):
+        load_config(["task=guided_navigation", "eval.guard=true"])
