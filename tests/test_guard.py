@@ -200,20 +200,16 @@ def test_the_guard_leaves_the_expert_alone_through_evaluate():
     assert guarded["mean_time"] == plain["mean_time"]
 
 
-def test_the_training_final_table_runs_the_guarded_policy(tmp_path):
+def test_the_training_final_table_runs_the_guarded_policy(tmp_path, tiny_run):
     from swarm_rl.trainers.config import load_config
     from swarm_rl.trainers.dagger import train
 
-    tiny = ["task=particle_assignment", "env.num_agents=3", "env.num_envs=2", "collector.steps_per_batch=6",
-            "loss.segment_length=3", "model.hidden=[8]", "comm_size=2", "eval.interval=0", "eval.final_agents=[3]",
-            "eval.final_trials=2", "logger.backend=none", "train.iterations=1", "eval.workers=1",
-            "buffer.capacity=0"]
     assert load_config(["task=particle_assignment"]).eval.guard  # the particle-assignment default
-    rows = train(load_config([*tiny, f"logger.out_dir={tmp_path}"]), progress=False)["rows"]
+    assignment = ["task=particle_assignment", *tiny_run, "buffer.capacity=0", f"logger.out_dir={tmp_path / 'pa'}"]
+    rows = train(load_config(assignment), progress=False)["rows"]
     assert [r["policy"] for r in rows] == ["centralized", "learned", "guard:learned"]
-    rendezvous = [t for t in tiny if not t.startswith(("task=", "buffer."))] + ["eval.baselines=[centralized]"]
     assert load_config([]).eval.guard and load_config([]).eval.shield  # the rendezvous default
-    rows = train(load_config([*rendezvous, f"logger.out_dir={tmp_path / 'rv'}"]), progress=False)["rows"]
+    rows = train(load_config([*tiny_run, f"logger.out_dir={tmp_path / 'rv'}"]), progress=False)["rows"]
     assert [r["policy"] for r in rows] == ["centralized", "learned", "shield:guard:learned"]
     with pytest.raises(ValueError, match="eval.guard.*guided_navigation"):
         load_config(["task=guided_navigation", "eval.guard=true"])

@@ -180,14 +180,11 @@ def test_the_shield_runs_on_the_sparse_layout_as_on_the_dense():
     assert rows["dense"] == rows["sparse"]
 
 
-def test_the_training_final_table_runs_the_shielded_policy(tmp_path):
+def test_the_training_final_table_runs_the_shielded_policy(tmp_path, tiny_run):
     from swarm_rl.trainers.config import load_config
     from swarm_rl.trainers.dagger import train
 
-    tiny = ["env.num_agents=3", "env.num_envs=2", "collector.steps_per_batch=6", "loss.segment_length=3",
-            "model.hidden=[8]", "comm_size=2", "eval.interval=0", "eval.final_agents=[3]", "eval.final_trials=2",
-            "eval.baselines=[centralized]", "logger.backend=none", "train.iterations=1", "eval.workers=1",
-            "eval.guard=false"]
+    tiny = [*tiny_run, "eval.guard=false"]
     assert load_config([]).eval.shield  # the rendezvous default
     shielded = train(load_config([*tiny, f"logger.out_dir={tmp_path / 'a'}"]), progress=False)["rows"]
     assert [r["policy"] for r in shielded] == ["centralized", "learned", "shield:learned"]
