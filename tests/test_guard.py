@@ -26,10 +26,6 @@ def _centres() -> torch.Tensor:
     return RendezvousEnv(num_agents=2, batch_size=[1]).action_centres
 
 
-def _hold_index(centres: torch.Tensor) -> int:
-    return int((centres.norm(dim=-1) == 0).nonzero())
-
-
 def _lists(positions: torch.Tensor, env) -> torch.Tensor:
     return neighbour_view(positions, **env.geometry.as_dict()).neighbours
 
@@ -57,6 +53,30 @@ def test_rendezvous_guard_moves_exactly_the_holding_agents_that_see_a_neighbour_
     assert torch.equal(rendezvous_guard(positions, adjacency, centres, action=moving, eps=EPS_RV), moving)
     met = positions * 0.5  # diameter 0.4 <= eps: the policy's holds stand
     assert (rendezvous_guard(met, adjacency, centres, action=_constant((1, 3), hold), eps=EPS_RV) == hold).all()
+
+
+def test_rendezvous_guard_moves_a_stalled_agent_even_where_its_goal_is_within_the_hold_cell():
+    centres = _centres()
+    hold = hold_action(centres)
+    positions = torch.tensor([[[0.0, 0.0], [-0.72, 0.0], [0.75, 0.0]]])  # agent 0's SEC centre: 0.015 east
+    adjacency = _adjacency(positions)
+    assert circumcenter_law(positions, adjacency, centres)[0, 0] == hold  # the law alone would stay
+    out = rendezvous_guard(positions, adjacency, centres, action=_constant((1, 3), hold), eps=EPS_RV)
+    assert out[0, 0] == nearest_action(torch.tensor([0.4, 0.0]), centres)
+
+
+def test_rendezvous_guard_leaves_failed_agents_out():
+    centres = _centres()
+    hold = hold_action(centres)
+    positions = torch.tensor([[[0.0, 0.0], [0.2, 0.0], [0.9, 0.0]]])  # agent 2, 0.9 away, has failed
+    failed = torch.tensor([[False, False, True]])
+    holding = _constant((1, 3), hold)
+    assert (rendezvous_guard(positions, _adjacency(positions), centres, action=holding, eps=EPS_RV) != hold).any()
+    out = rendezvous_guard(positions, _adjacency(positions), centres, action=holding, eps=EPS_RV, failed=failed)
+    assert (out[0, :2] == hold).all()  # the working pair has met: nothing to do
+    alone = torch.tensor([[True, True, False]])  # agent 2 works among failed ones only
+    out = rendezvous_guard(positions, _adjacency(positions), centres, action=holding, eps=EPS_RV, failed=alone)
+    assert out[0, 2] == hold
 
 
 def test_rendezvous_guard_reads_either_graph_layout_alike():
@@ -109,10 +129,12 @@ def test_assignment_guard_keeps_an_agent_on_the_target_it_alone_covers():
     assert out[0, 0] == away[0, 0]
     assert out[0, 1] == away[0, 1]  # agent 1 covers nothing: not kept
     three = torch.cat([agents, torch.tensor([[[0.1, 0.1]]])], dim=1)  # a third agent shares agent 0's target
-    goals = torch.cat([targets, torch.tensor([[[2.1, 0.0]]])], dim=1)  # agent 1 alone covers two
+    goals = torch.tensor([[[0.2, 0.1], [2.32, 0.0], [2.0, 0.33]]])  # agent 1 alone covers two, 0.32 and 0.33 away
+    east, north = (int(nearest_action(torch.tensor(offset), centres)) for offset in ([0.32, 0.0], [0.0, 0.33]))
+    assert len({east, north, hold}) == 3
     out = _assign(three, goals, _adjacency(three), _constant((1, 3), int(away[0, 0])))
     assert out[0, 0] == away[0, 0] and out[0, 2] == away[0, 0]  # target 0 is covered twice: free to go
-    assert out[0, 1] == nearest_action(torch.tensor([0.0, 0.1]), centres)  # the nearer of its two
+    assert out[0, 1] == east  # the nearer of its two
 
 
 def test_assignment_guard_heads_for_the_nearest_of_its_targets_and_reads_either_layout():
@@ -180,24 +202,28 @@ def test_guarded_names_resolve_and_bad_ones_are_refused():
     assert isinstance(resolve_policy("guard:centralized", env), Guard)
     both = resolve_policy("shield:guard:centralized", env)
     assert isinstance(both, ConnectivityShield) and isinstance(both.policy, Guard)
-    for bad, message in (("guard:", "guard:"), ("guard:guard:centralized", "guard:"),
-                         ("guard:shield:centralized", "shield:guard:centralized")):
-        with pytest.raises(ValueError, match=message):
+    for bad in ("guard:", "shield:guard:", "guard:guard:centralized", "guard:shield:centralized",
+                "shield:shield:centralized", "shield:guard:guard:centralized"):
+        with pytest.raises(ValueError, match=f"policy '{bad}': write \\[shield:\\]\\[guard:\\]NAME"):
             resolve_policy(bad, env)
-    with pytest.raises(ValueError, match="guided_navigation.*no guard law.*rendezvous"):
-        resolve_policy("guard:centralized", make_env("guided_navigation", num_agents=3, batch_size=[1]))
+    with pytest.raises(ValueError, match="unknown policy"):
+        resolve_policy("guard:nope", env)
+    navigation = make_env("guided_navigation", num_agents=3, batch_size=[1])
+    with pytest.raises(ValueError, match="policy 'shield:guard:x.pt': the guided_navigation task has no guard "
+                                         "law .*tasks with one: rendezvous, particle_assignment"):
+        resolve_policy("shield:guard:x.pt", navigation)  # refused before the file is looked for
 
 
-def test_the_guard_leaves_the_expert_alone_through_evaluate():
-    """Wiring through ``evaluate``: the row carries the guarded name, and on these starts the
-    SEC expert never holds where its agents see a neighbour beyond eps, so its rows are
-    unchanged (the rendezvous guard touches holds only)."""
-    rows = evaluate(task="rendezvous", policies=["centralized", "guard:centralized"], agents=[12], trials=6, seed=5,
-                    progress=False)
+def test_the_guard_through_evaluate_unsticks_a_policy_that_always_holds():
+    def factory(name, env):
+        hold = Constant(hold_action(env.action_centres))
+        return resolve_policy(name, env, named={"hold": lambda env, channel: hold})
+
+    rows = evaluate(task="rendezvous", policies=["hold", "guard:hold"], agents=[12], trials=6, seed=5,
+                    make_policy=factory, progress=False)
     plain, guarded = rows
-    assert guarded["policy"] == "guard:centralized"
-    assert guarded["convergence_rate"] == plain["convergence_rate"] == 100.0
-    assert guarded["mean_time"] == plain["mean_time"]
+    assert [plain["policy"], guarded["policy"]] == ["hold", "guard:hold"]
+    assert plain["convergence_rate"] == 0.0 and guarded["convergence_rate"] == 100.0
 
 
 def test_the_training_final_table_runs_the_guarded_policy(tmp_path, tiny_run):

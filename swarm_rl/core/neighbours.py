@@ -163,6 +163,14 @@ def radius_pairs(origins: torch.Tensor, points: torch.Tensor | None = None, *, r
     return Pairs(*(t.index_select(0, rank) for t in (row, col, dx, dy, sq)))
 
 
+def cover_counts(pairs: Pairs, radius: float, num_points: int) -> torch.Tensor:
+    """[num_points] int64: for each flat point index, how many origins of ``pairs`` lie
+    closer than ``radius`` (the particle assignment's coverers of each target)."""
+    close = pairs.col[pairs.sq < radius * radius]
+    return torch.zeros(num_points, dtype=torch.int64, device=pairs.col.device).index_add_(
+        0, close, torch.ones_like(close))
+
+
 def within(pairs: Pairs, radius: float) -> Pairs:
     """The pairs at most ``radius`` apart (the dense visibility test, on an edge list)."""
     keep = pairs.sq <= radius * radius

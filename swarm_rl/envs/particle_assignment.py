@@ -19,7 +19,7 @@ from swarm_rl.core.geometry import (
     visibility,
     visible_bins,
 )
-from swarm_rl.core.neighbours import is_connected_pairs, neighbour_view, radius_pairs, within
+from swarm_rl.core.neighbours import cover_counts, is_connected_pairs, neighbour_view, radius_pairs, within
 from swarm_rl.envs.rewards import assignment_reward
 from swarm_rl.envs.starts import sample_disc
 from swarm_rl.experts.laws import warm_assignment_expert
@@ -138,9 +138,7 @@ class ParticleAssignmentEnv(SwarmEnv):
         geometry = {"r_in": self.r_in, "num_sectors": self.num_sectors}
         near = radius_pairs(positions, targets, radius=max(self.d_lim, self.eps))
         n, k = positions.shape[0], self.num_agents
-        covered = torch.zeros(n * k, dtype=torch.bool, device=positions.device)
-        covered[near.col[near.sq < self.eps * self.eps]] = True
-        covered = covered.view(n, k)  # [B, M]
+        covered = (cover_counts(near, self.eps, n * k) > 0).view(n, k)  # [B, M]
         seen = within(near, self.d_lim)
         _, counts = edge_bins_and_counts(seen.dx, seen.dy, seen.row, seen.col, num_rows=n * k, **geometry,
                                          groups=(~covered).long(), num_groups=2)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from swarm_rl.tasks import make_policy as make_law_policy, make_guard
+from swarm_rl.tasks import get_task, make_guard, task_names
+from swarm_rl.tasks import make_policy as make_law_policy
 
 
 def load_learned_policy(path: str | Path, env, *, comm_size: int | None = None, channel=None):
@@ -30,25 +31,39 @@ def resolve_policy(name: str, env, *, channel=None, named=None):
     ``NAME`` behind the connectivity shield (:mod:`swarm_rl.experts.shield`), which
     replaces every action that could break a visibility link; ``guard:NAME`` behind the
     task's guard (:mod:`swarm_rl.experts.guard`), which replaces an action where the
-    agent's own view shows it wrong (a "hold" with work in sight); both: ``shield:guard:NAME`` (the shield outermost, so it
-    filters the guard's actions too). ``named``: further names,
+    agent's own view shows it wrong (a "hold" with work in sight); both: ``shield:guard:NAME``
+    (the shield outermost, so it filters the guard's actions too). ``named``: further names,
     ``{name: factory(env, channel) -> policy}`` (a trainer's ``"learned"``)."""
-    for prefix in (SHIELD_PREFIX, GUARD_PREFIX):
-        if name.startswith(prefix):
-            inner = name[len(prefix):]
-            if not inner or inner.startswith(prefix):
-                raise ValueError(f"policy {name!r}: {prefix} must be followed by one policy name or file")
-            if prefix == GUARD_PREFIX and inner.startswith(SHIELD_PREFIX):
-                raise ValueError(f"policy {name!r}: the shield goes outside the guard, "
-                                 f"{SHIELD_PREFIX}{GUARD_PREFIX}{inner[len(SHIELD_PREFIX):]}")
-            policy = resolve_policy(inner, env, channel=channel, named=named)
-            if prefix == SHIELD_PREFIX:
-                from swarm_rl.experts.shield import ConnectivityShield
+    shield, guard, inner = _wrappers(name)
+    if guard and get_task(env.task).guard is None:
+        with_law = [task for task in task_names() if get_task(task).guard is not None]
+        raise ValueError(f"policy {name!r}: the {env.task} task has no guard law ({GUARD_PREFIX}); "
+                         f"tasks with one: {', '.join(with_law)}")
+    if named and inner in named:
+        policy = named[inner](env, channel)
+    elif inner.endswith(".pt") or Path(inner).is_file():
+        policy = load_learned_policy(inner, env, channel=channel)
+    else:
+        policy = make_law_policy(inner, env)
+    if guard:
+        policy = make_guard(policy, env)
+    if shield:
+        from swarm_rl.experts.shield import ConnectivityShield
 
-                return ConnectivityShield(policy, env)
-            return make_guard(policy, env)
-    if named and name in named:
-        return named[name](env, channel)
-    if name.endswith(".pt") or Path(name).is_file():
-        return load_learned_policy(name, env, channel=channel)
-    return make_law_policy(name, env)
+        policy = ConnectivityShield(policy, env)
+    return policy
+
+
+def _wrappers(name: str) -> tuple[bool, bool, str]:
+    """``[shield:][guard:]NAME`` -> (shield, guard, NAME); a ValueError naming ``name`` for
+    anything else that starts with a prefix."""
+    shield = name.startswith(SHIELD_PREFIX)
+    rest = name[len(SHIELD_PREFIX):] if shield else name
+    guard = rest.startswith(GUARD_PREFIX)
+    rest = rest[len(GUARD_PREFIX):] if guard else rest
+    if not rest or rest.startswith((SHIELD_PREFIX, GUARD_PREFIX)):
+        order = f"{SHIELD_PREFIX}{GUARD_PREFIX}"
+        raise ValueError(f"policy {name!r}: write [{SHIELD_PREFIX}][{GUARD_PREFIX}]NAME, each at most once and "
+                         f"in that order ({order}NAME: the shield outside the guard), followed by one policy "
+                         f"name or file")
+    return shield, guard, rest

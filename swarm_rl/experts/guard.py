@@ -10,9 +10,9 @@ and the policy's action, and returns the action the agent takes: the policy's, e
 where the agent's view shows that action to be wrong. Everything else the policy does is
 kept.
 
-- Rendezvous (:func:`rendezvous_guard`): an agent that holds while it sees a neighbour
-  farther than ``eps`` (the swarm has not met) takes the circumcenter law's action (the
-  SEC centre of itself and its neighbours). A met swarm is never touched.
+- Rendezvous (:func:`rendezvous_guard`): an agent that holds while it sees a working
+  neighbour farther than ``eps`` (the swarm has not met) steps towards the circumcenter
+  law's goal (the SEC centre of itself and its neighbours). A met swarm is never touched.
 - Particle assignment (:func:`assignment_guard`): an agent that holds while it sees an
   uncovered target, and no visible agent nearer to it, heads for it (the nearest such
   target). Leaving its own target may uncover that one, which the agent nearest to it then
@@ -33,8 +33,9 @@ from tensordict.nn import TensorDictModuleBase
 
 from swarm_rl import keys
 from swarm_rl.core.geometry import nearest_action, safe_norm
-from swarm_rl.core.neighbours import radius_pairs
-from swarm_rl.experts.laws import circumcenter_law, local_view
+from swarm_rl.core.neighbours import cover_counts, radius_pairs
+from swarm_rl.core.sec import smallest_enclosing_circle
+from swarm_rl.experts.laws import local_view, seen_values
 from swarm_rl.experts.policies import present_entries
 
 
@@ -46,6 +47,18 @@ def hold_action(centres: torch.Tensor) -> int:
     return int(hold)
 
 
+def _holds(action: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
+    """[*B, K] bool: the agents whose action is "hold" (no host sync: a lookup)."""
+    return (safe_norm(centres) == 0)[action]
+
+
+def _step_towards(offset: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
+    """The action nearest ``offset`` [..., 2] among those that move (not "hold"): an agent
+    told to move does, even when its goal lies within the hold cell. [...] int64"""
+    distance = (offset.unsqueeze(-2) - centres.to(offset)).square().sum(-1)  # [..., P]
+    return distance.masked_fill(safe_norm(centres) == 0, torch.inf).argmin(-1)
+
+
 def rendezvous_guard(
     positions: torch.Tensor,
     graph: torch.Tensor,
@@ -54,19 +67,27 @@ def rendezvous_guard(
     action: torch.Tensor,
     eps: float,
     relative: torch.Tensor | None = None,
+    failed: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """``action``, except that an agent holding while it sees a neighbour farther than
-    ``eps`` (the swarm's diameter then exceeds ``eps``) takes the circumcenter law's action.
+    """``action``, except that an agent holding while it sees a working neighbour farther
+    than ``eps`` (the swarm's diameter then exceeds ``eps``) steps towards the centre of the
+    smallest circle around itself and its working neighbours (the circumcenter law's goal),
+    by a moving action even where that centre lies within the hold cell; an agent at that
+    centre itself keeps holding.
 
     positions [*B, K, 2], graph: adjacency [*B, K, K] bool or neighbour lists [*B, K, D],
     centres [P, 2], action [*B, K] the policy's, relative: measured offsets as in
-    :func:`~swarm_rl.experts.laws.circumcenter_law` -> [*B, K] int64
+    :func:`~swarm_rl.experts.laws.circumcenter_law`, failed [*B, K] bool: agents that no
+    longer move (left out, as the goal's diameter leaves them) -> [*B, K] int64
     """
-    offsets, seen = local_view(positions, graph, relative)
-    stalled = (action == hold_action(centres)) & ((safe_norm(offsets) > eps) & seen).any(-1)  # [*B, K]
-    if not stalled.any():
-        return action
-    return torch.where(stalled, circumcenter_law(positions, graph, centres, relative=relative), action)
+    offsets, seen = local_view(positions, graph, relative)  # [*B, K, N, 2], [*B, K, N]
+    if failed is not None:  # a working agent sees the working ones (itself among them); failed agents do not move
+        working = seen & ~seen_values(failed.unsqueeze(-1), graph).squeeze(-1)
+        seen = torch.where(failed.unsqueeze(-1), seen, working)
+    far = ((safe_norm(offsets) > eps) & seen).any(-1)  # [*B, K]
+    centre, _ = smallest_enclosing_circle(offsets, seen)  # [*B, K, 2], agent frame
+    stalled = _holds(action, centres) & far & (safe_norm(centre) > 0)
+    return torch.where(stalled, _step_towards(centre, centres), action)
 
 
 def assignment_guard(
@@ -88,18 +109,20 @@ def assignment_guard(
 
     positions [*B, K, 2], targets [*B, M, 2], graph: adjacency [*B, K, K] bool or neighbour
     lists [*B, K, D], centres [P, 2], action [*B, K] the policy's -> [*B, K] int64. Every test
-    uses what the agent senses while ``2 eps <= d_lim`` (the defaults: 0.7 <= 1): the agents
-    that could cover a target it covers are then within its sight. Work grows with the agent-target pairs within
-    ``max(d_lim, eps)`` times the neighbours per agent, not ``K^2 M``.
+    reads what the agent senses, which needs ``2 eps <= d_lim`` (the defaults: 0.7 <= 1):
+    the agents that could cover a target it covers are then within its sight. Work grows
+    with the agent-target pairs within ``max(d_lim, eps)`` times the agents each sees (all
+    K on the dense layout, its neighbour lists' width on the sparse one).
     """
+    if 2 * eps > d_lim:
+        raise ValueError(f"the particle-assignment guard needs 2 eps <= d_lim (an agent must see every agent "
+                         f"that could share its target), got eps = {eps:g}, d_lim = {d_lim:g}")
     flat = positions.shape[:-1].numel()
     pairs = radius_pairs(positions, targets, radius=max(d_lim, eps))
     gap = torch.stack([pairs.dx, pairs.dy], dim=-1)  # [E, 2] target - agent
-    covering = pairs.sq < eps * eps
-    coverers = torch.zeros(targets.shape[:-1].numel(), dtype=torch.int64, device=positions.device)
-    coverers.index_add_(0, pairs.col[covering], torch.ones_like(pairs.col[covering]))
-    uncovered = (coverers[pairs.col] == 0) & (pairs.sq <= d_lim * d_lim)  # [E] an uncovered target it sees
-    sole = covering & (coverers[pairs.col] == 1)  # [E] a target it alone covers
+    coverers = cover_counts(pairs, eps, targets.shape[:-1].numel())[pairs.col]  # [E] of the pair's target
+    uncovered = (coverers == 0) & (pairs.sq <= d_lim * d_lim)  # [E] an uncovered target the agent sees
+    sole = (pairs.sq < eps * eps) & (coverers == 1)  # [E] a target the agent alone covers
 
     sees_uncovered = torch.zeros(flat, dtype=torch.bool, device=positions.device)
     sees_uncovered[pairs.row[uncovered]] = True
@@ -112,7 +135,7 @@ def assignment_guard(
     others = safe_norm(to.unsqueeze(-2) - offsets.reshape(-1, n, 2)[row])  # [E', N] each seen agent's distance
     first = ~((others < safe_norm(to).unsqueeze(-1)) & seen.reshape(-1, n)[row]).any(-1)  # nobody it sees is nearer
     go, go_to = _nearest_per_agent(row[first], to[first], flat)
-    go &= (action == hold_action(centres)).reshape(-1)
+    go &= _holds(action, centres).reshape(-1)
 
     heading = torch.where(keep.unsqueeze(-1), keep_to, go_to)
     moved = nearest_action(heading, centres).view(action.shape)
@@ -120,15 +143,18 @@ def assignment_guard(
 
 
 def _nearest_per_agent(row: torch.Tensor, offset: torch.Tensor, num_agents: int):
-    """Of the offsets [E, 2] listed per agent (flat index ``row``), each agent's shortest:
-    (has one [A] bool, offset [A, 2], zeros where none). Ties: any of them."""
+    """Of the offsets [E, 2] listed per agent (flat index ``row``), each agent's shortest
+    (ties: the first listed): (has one [A] bool, offset [A, 2], zeros where none)."""
     length = safe_norm(offset)
     nearest = torch.full((num_agents,), torch.inf, dtype=offset.dtype, device=offset.device)
     nearest.scatter_reduce_(0, row, length, "amin")
+    edges = torch.arange(row.shape[0], device=row.device)
+    first = torch.full((num_agents,), row.shape[0], dtype=torch.int64, device=row.device)
     pick = length == nearest[row]
-    chosen = offset.new_zeros(num_agents, 2)
-    chosen[row[pick]] = offset[pick]
-    return nearest.isfinite(), chosen
+    first.scatter_reduce_(0, row[pick], edges[pick], "amin")  # one edge per agent
+    has = first < row.shape[0]
+    chosen = torch.cat([offset, offset.new_zeros(1, 2)])[first]  # index E: no edge, zeros
+    return has, chosen
 
 
 class Guard(TensorDictModuleBase):

@@ -28,7 +28,7 @@ TASK = Task(
         "circumcenter": LawSpec(circumcenter_law, (keys.POSITIONS, keys.ADJACENCY), _MEASURED),
         "averaging": LawSpec(averaging_law, (keys.POSITIONS, keys.ADJACENCY), _MEASURED),
     },
-    guard=LawSpec(rendezvous_guard, (keys.POSITIONS, keys.ADJACENCY), _MEASURED),
+    guard=LawSpec(rendezvous_guard, (keys.POSITIONS, keys.ADJACENCY), {**_MEASURED, "failed": keys.FAILED}),
     observation_blocks=("agents",),
     time_name="t_RV",
     agents=(10, 20, 50, 100),
