@@ -47,4 +47,4 @@ eval:
   final_agents: [10, 20, 50, 100]
   baselines: [centralized, circumcenter]
   shield: true  # the final table also runs shield:guard:learned (no visibility link of the start breaks)
-  guard: true  # ... and no agent holds while it sees a neighbour beyond eps
+  guard: true  # ... and no agent holds while it sees a neighbour beyond eps (but one at their centre)
