@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from swarm_rl.tasks import get_task, make_guard, task_names
+from swarm_rl.tasks import guard_law, make_guard
 from swarm_rl.tasks import make_policy as make_law_policy
 
 
@@ -35,10 +35,11 @@ def resolve_policy(name: str, env, *, channel=None, named=None):
     (the shield outermost, so it filters the guard's actions too). ``named``: further names,
     ``{name: factory(env, channel) -> policy}`` (a trainer's ``"learned"``)."""
     shield, guard, inner = _wrappers(name)
-    if guard and get_task(env.task).guard is None:
-        with_law = [task for task in task_names() if get_task(task).guard is not None]
-        raise ValueError(f"policy {name!r}: the {env.task} task has no guard law ({GUARD_PREFIX}); "
-                         f"tasks with one: {', '.join(with_law)}")
+    if guard:
+        try:
+            guard_law(env.task)  # before a checkpoint is read
+        except ValueError as error:
+            raise ValueError(f"policy {name!r}: {error}") from None
     if named and inner in named:
         policy = named[inner](env, channel)
     elif inner.endswith(".pt") or Path(inner).is_file():

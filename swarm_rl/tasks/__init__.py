@@ -8,11 +8,12 @@ from swarm_rl.tasks import guided_navigation, particle_assignment, rendezvous
 from swarm_rl.tasks.base import ENV_FAULTS, LawSpec, Task
 from swarm_rl.tasks.guided_navigation import GuidedNavigationEnv
 from swarm_rl.tasks.registry import (
-    get_task, make_env, make_policy, make_guard, option_names, register, task_names, unregister,
+    get_task, guard_law, make_env, make_guard, make_policy, option_names, register, task_names, unregister,
 )
 
 for _module in (rendezvous, particle_assignment, guided_navigation):
     register(_module.TASK)
 
 __all__ = ["Task", "LawSpec", "ENV_FAULTS", "GuidedNavigationEnv", "register", "get_task", "task_names",
-           "make_env", "make_policy", "make_guard", "option_names", "unregister"]
+           "make_env", "make_policy", "make_guard", "guard_law", "option_names",
+           "unregister"]

@@ -18,7 +18,7 @@ from swarm_rl import keys
 from swarm_rl.envs import SwarmEnv
 from swarm_rl.experts.guard import Guard
 from swarm_rl.experts.policies import LawPolicy
-from swarm_rl.tasks.base import Task
+from swarm_rl.tasks.base import LawSpec, Task
 
 ENTRY_POINT_GROUP = "swarm_rl.tasks"
 _TASKS: dict[str, Task] = {}
@@ -102,17 +102,21 @@ def make_policy(name: str, env) -> LawPolicy:
                      name=name, optional_keys=spec.optional_keys)
 
 
-def make_guard(policy, env) -> Guard:
-    """``policy`` behind the guard of ``env``'s task (:mod:`swarm_rl.experts.guard`); a
-    ValueError for a task without a guard law."""
-    spec = get_task(env.task).guard
+def guard_law(task: str) -> LawSpec:
+    """The guard law of a registered task (:mod:`swarm_rl.experts.guard`); a ValueError
+    naming the tasks that have one for a task without."""
+    spec = get_task(task).guard
     if spec is None:
         with_law = [name for name in task_names() if get_task(name).guard is not None]
-        raise ValueError(f"task {env.task!r} has no guard law (guard:); "
-                         f"tasks with one: {', '.join(with_law)}")
+        raise ValueError(f"the {task} task has no guard law (guard:); tasks with one: {', '.join(with_law)}")
+    return spec
+
+
+def make_guard(policy, env) -> Guard:
+    """``policy`` behind the guard of ``env``'s task (:func:`guard_law`)."""
+    spec = guard_law(env.task)
     law = partial(spec.bind(env.geometry, env.gains), eps=env.eps)
-    return Guard(policy, law, _graph_keys(spec, env), centres=env.action_centres,
-                      optional_keys=spec.optional_keys)
+    return Guard(policy, law, _graph_keys(spec, env), centres=env.action_centres, optional_keys=spec.optional_keys)
 
 
 def _graph_keys(spec, env) -> tuple:
