@@ -90,8 +90,8 @@ def test_rendezvous_guard_reads_either_graph_layout_alike():
     assert (dense != hold).any() and (dense == hold).any()
 
 
-def _assign(agents, targets, graph, action):
-    return assignment_guard(agents, targets, graph, _centres(), action=action, eps=EPS_PA, d_lim=D_LIM)
+def _assign(agents, targets, graph, action, **relay):
+    return assignment_guard(agents, targets, graph, _centres(), action=action, eps=EPS_PA, d_lim=D_LIM, **relay)
 
 
 def test_assignment_guard_sends_the_nearest_holding_agent_to_an_uncovered_target_in_sight():
@@ -114,7 +114,43 @@ def test_assignment_guard_sends_the_nearest_holding_agent_to_an_uncovered_target
     assert torch.equal(_assign(agents, targets, both, west), west)  # only holds are sent; target 0 is shared
 
 
-def test_assignment_guard_keeps_an_agent_on_the_target_it_alone_covers():
+def test_assignment_guard_sends_a_free_agent_before_a_keeper():
+    centres = _centres()
+    hold = hold_action(centres)
+    agents = torch.tensor([[[0.0, 0.0], [0.9, 0.4]]])  # 0.98 apart: each sees the other
+    targets = torch.tensor([[[0.0, 0.05], [0.5, 0.0]]])  # agent 0 keeps target 0; target 1 uncovered
+    out = _assign(agents, targets, _adjacency(agents), _constant((1, 2), hold))
+    assert out[0, 1] == nearest_action(torch.tensor([-0.4, -0.4]), centres)  # free, though farther: it goes
+    assert out[0, 0] == hold  # the keeper sees a free agent that sees the target
+    apart = torch.tensor([[[0.0, 0.0], [0.9, 1.4]]])  # the free agent is out of sight of both
+    out = _assign(apart, targets, _adjacency(apart), _constant((1, 2), hold))
+    assert out[0, 0] == nearest_action(torch.tensor([0.5, 0.0]), centres) and out[0, 1] == hold
+
+
+def test_assignment_guard_relays_an_uncovered_target_over_the_graph():
+    centres = _centres()
+    hold, east = hold_action(centres), int(nearest_action(torch.tensor([0.4, 0.0]), centres))
+    agents = torch.tensor([[[-0.9, 0.0], [0.0, 0.0], [0.9, 0.0]]])  # a chain: 0 - 1 - 2
+    targets = torch.tensor([[[0.9, 0.05], [1.7, 0.0], [5.0, 5.0]]])  # agent 2 keeps 0 and sees 1, uncovered
+    adjacency = _adjacency(agents)
+    holding = _constant((1, 3), hold)
+    one = _assign(agents, targets, adjacency, holding, rounds=1)
+    assert one[0, 1] == east  # it hears agent 2, which sees the target
+    assert one[0, 0] == hold  # two hops away: not heard in one round
+    assert one[0, 2] == nearest_action(torch.tensor([0.8, 0.0]), centres)  # the keeper claims it
+    two = _assign(agents, targets, adjacency, holding, rounds=2)
+    assert two[0, 0] == two[0, 1] == east
+    moving = holding.clone()
+    moving[0, 0] = int(nearest_action(torch.tensor([0.0, 0.4]), centres))
+    assert _assign(agents, targets, adjacency, moving, rounds=2)[0, 0] == moving[0, 0]  # only holds relay
+    lists = _lists(agents, ParticleAssignmentEnv(num_agents=3, batch_size=[1]))
+    assert torch.equal(_assign(agents, targets, lists, holding, rounds=2), two)
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="relay rounds"):
+            _assign(agents, targets, adjacency, holding, rounds=bad)
+
+
+def test_assignment_guard_keeps_the_nearest_agent_on_each_covered_target():
     centres = _centres()
     hold = hold_action(centres)
     agents = torch.tensor([[[0.0, 0.0], [2.0, 0.0]]])
@@ -133,7 +169,8 @@ def test_assignment_guard_keeps_an_agent_on_the_target_it_alone_covers():
     east, north = (int(nearest_action(torch.tensor(offset), centres)) for offset in ([0.32, 0.0], [0.0, 0.33]))
     assert len({east, north, hold}) == 3
     out = _assign(three, goals, _adjacency(three), _constant((1, 3), int(away[0, 0])))
-    assert out[0, 0] == away[0, 0] and out[0, 2] == away[0, 0]  # target 0 is covered twice: free to go
+    assert out[0, 0] == away[0, 0]  # target 0 is covered twice: the farther of its coverers is free to go
+    assert out[0, 2] == nearest_action(torch.tensor([0.1, 0.0]), centres)  # the nearer one keeps it
     assert out[0, 1] == east  # the nearer of its two
 
 

@@ -14,12 +14,15 @@ kept.
   neighbour farther than ``eps`` (the swarm has not met) steps towards the circumcenter
   law's goal (the SEC centre of itself and its neighbours). A met swarm is never touched.
 - Particle assignment (:func:`assignment_guard`): an agent that holds while it sees an
-  uncovered target, and no visible agent nearer to it, heads for it (the nearest such
-  target). Leaving its own target may uncover that one, which the agent nearest to it then
-  takes: the chain of reassignments the bottleneck expert makes at once, one link at a
-  time. And an agent that alone covers a target and sees no uncovered one stays on its
-  target (heads for it), whatever the policy chose: with every target in sight covered it
-  has nothing to gain by leaving.
+  uncovered target, and no agent nearer to it that could go (a free agent: one whose
+  leaving uncovers nothing), heads for it. A keeper (the nearest agent on some target)
+  goes only where no free agent it sees can see the target; its own target is then taken
+  by the agent nearest to it: the chain of reassignments the bottleneck expert makes at
+  once, one link at a time. A keeper that sees no uncovered target stays on its target,
+  whatever the policy chose: with every target in sight covered it has nothing to gain by
+  leaving. And a free agent that holds with nothing in sight follows a relay: the agents
+  pass on, over a few message rounds, how far each is from an uncovered target, and it
+  steps towards the neighbour on the shortest path to one.
 
 Put the connectivity shield outside the guard (``shield:guard:NAME``): the guard's actions
 are then filtered like the policy's.
@@ -90,6 +93,9 @@ def rendezvous_guard(
     return torch.where(stalled, _step_towards(centre, centres), action)
 
 
+RELAY_ROUNDS = 8  # message rounds per step of the particle-assignment guard's relay (one number each)
+
+
 def assignment_guard(
     positions: torch.Tensor,
     targets: torch.Tensor,
@@ -99,47 +105,81 @@ def assignment_guard(
     action: torch.Tensor,
     eps: float,
     d_lim: float,
+    rounds: int = RELAY_ROUNDS,
 ) -> torch.Tensor:
-    """``action``, except for two kinds of agents (module docstring):
+    """``action``, except for the agents whose view shows it wrong (module docstring).
 
-    - holding, it sees (within ``d_lim``) an uncovered target (no agent within ``eps``) to
-      which none of its visible neighbours is nearer: it heads for the nearest such target;
-    - it alone covers a target and sees no uncovered one: it heads for that target (the
-      nearest, if it alone covers several).
+    A *keeper* is the nearest agent covering some target (within ``eps``); the other agents
+    are *free*: they may leave without uncovering anything.
+
+    - A holding free agent that sees (within ``d_lim``) an uncovered target to which no
+      visible free agent is nearer heads for the nearest such target.
+    - A holding keeper that sees an uncovered target to which no visible agent is nearer,
+      and which no free agent it sees can see, heads for it (its own target is then taken
+      by the agent nearest to it: one link of the expert's chain of reassignments).
+    - A keeper that sees no uncovered target heads for (stays on) the nearest it keeps.
+    - A holding free agent with nothing to head for follows the *relay*: each agent's path
+      length to an uncovered target, its own sight's distance refined over ``rounds``
+      message rounds (each agent sends one number to those it sees, per round), so that a
+      target seen by someone up to ``rounds`` hops away draws it towards the neighbour that
+      lies on the shortest path.
 
     positions [*B, K, 2], targets [*B, M, 2], graph: adjacency [*B, K, K] bool or neighbour
     lists [*B, K, D], centres [P, 2], action [*B, K] the policy's -> [*B, K] int64. Every test
-    reads what the agent senses, which needs ``2 eps <= d_lim`` (the defaults: 0.7 <= 1):
-    the agents that could cover a target it covers are then within its sight. Work grows
-    with the agent-target pairs within ``max(d_lim, eps)`` times the agents each sees (all
-    K on the dense layout, its neighbour lists' width on the sparse one).
+    reads what the agent senses (and, for the relay, hears), which needs ``2 eps <= d_lim``
+    (the defaults: 0.7 <= 1): the agents that could cover a target it covers are then within
+    its sight. Work grows with the agent-target pairs within ``max(d_lim, eps)`` times the
+    agents each sees (all K on the dense layout, its neighbour lists' width on the sparse
+    one), and with ``rounds`` times the agents each sees.
     """
     if 2 * eps > d_lim:
         raise ValueError(f"the particle-assignment guard needs 2 eps <= d_lim (an agent must see every agent "
                          f"that could share its target), got eps = {eps:g}, d_lim = {d_lim:g}")
-    flat = positions.shape[:-1].numel()
+    if not isinstance(rounds, int) or isinstance(rounds, bool) or rounds < 1:
+        raise ValueError(f"the particle-assignment guard's relay rounds must be an integer >= 1, got {rounds!r}")
+    shape, flat = positions.shape[:-1], positions.shape[:-1].numel()
     pairs = radius_pairs(positions, targets, radius=max(d_lim, eps))
     gap = torch.stack([pairs.dx, pairs.dy], dim=-1)  # [E, 2] target - agent
-    coverers = cover_counts(pairs, eps, targets.shape[:-1].numel())[pairs.col]  # [E] of the pair's target
-    uncovered = (coverers == 0) & (pairs.sq <= d_lim * d_lim)  # [E] an uncovered target the agent sees
-    sole = (pairs.sq < eps * eps) & (coverers == 1)  # [E] a target the agent alone covers
-
-    sees_uncovered = torch.zeros(flat, dtype=torch.bool, device=positions.device)
+    length = safe_norm(gap)
+    num_targets = targets.shape[:-1].numel()
+    covers = pairs.sq < eps * eps
+    uncovered = (cover_counts(pairs, eps, num_targets)[pairs.col] == 0) & (pairs.sq <= d_lim * d_lim)
+    nearest_cover = length.new_full((num_targets,), torch.inf).scatter_reduce_(
+        0, pairs.col[covers], length[covers], "amin")
+    kept = covers & (length == nearest_cover[pairs.col])  # [E] the agent is its target's nearest coverer
+    keeper = torch.zeros(flat, dtype=torch.bool, device=positions.device)
+    keeper[pairs.row[kept]] = True
+    sees_uncovered = torch.zeros_like(keeper)
     sees_uncovered[pairs.row[uncovered]] = True
-    keep, keep_to = _nearest_per_agent(pairs.row[sole], gap[sole], flat)
+    keep, keep_to = _nearest_per_agent(pairs.row[kept], gap[kept], flat)
     keep &= ~sees_uncovered
 
     offsets, seen = local_view(positions, graph, None)  # [*B, K, N, 2] self + neighbours
     n = offsets.shape[-2]
+    offsets, seen = offsets.reshape(flat, n, 2), seen.reshape(flat, n)
+    free_seen = seen_values((~keeper).view(*shape, 1), graph).reshape(flat, n) & seen  # [A, N]
     row, to = pairs.row[uncovered], gap[uncovered]
-    others = safe_norm(to.unsqueeze(-2) - offsets.reshape(-1, n, 2)[row])  # [E', N] each seen agent's distance
-    first = ~((others < safe_norm(to).unsqueeze(-1)) & seen.reshape(-1, n)[row]).any(-1)  # nobody it sees is nearer
-    go, go_to = _nearest_per_agent(row[first], to[first], flat)
-    go &= _holds(action, centres).reshape(-1)
+    others = safe_norm(to.unsqueeze(-2) - offsets[row])  # [E', N] each seen agent's distance to the target
+    nearer = (others < length[uncovered].unsqueeze(-1)) & seen[row]
+    claim = torch.where(keeper[row],
+                        ~nearer.any(-1) & ~((others <= d_lim) & free_seen[row]).any(-1),
+                        ~(nearer & free_seen[row]).any(-1))
+    claims, go_to = _nearest_per_agent(row[claim], to[claim], flat)
+    holding = _holds(action, centres).reshape(-1)
 
+    reach = length.new_full((flat,), torch.inf).scatter_reduce_(0, row, length[uncovered], "amin")
+    link = safe_norm(offsets)
+    others_only = seen & (link > 0)
+    for _ in range(rounds):
+        via = torch.where(others_only, seen_values(reach.view(*shape, 1), graph).reshape(flat, n) + link, torch.inf)
+        reach, hop = torch.minimum(reach, via.amin(-1)), via.argmin(-1)
+    relay = ~keeper & holding & ~claims & via.gather(-1, hop.unsqueeze(-1)).squeeze(-1).isfinite()
+    relay_to = offsets.gather(1, hop.view(flat, 1, 1).expand(flat, 1, 2)).squeeze(1)
+
+    go = claims & holding
     heading = torch.where(keep.unsqueeze(-1), keep_to, go_to)
-    moved = nearest_action(heading, centres).view(action.shape)
-    return torch.where((keep | go).view(action.shape), moved, action)
+    out = torch.where(keep | go, nearest_action(heading, centres), _step_towards(relay_to, centres))
+    return torch.where((keep | go | relay).view(action.shape), out.view(action.shape), action)
 
 
 def _nearest_per_agent(row: torch.Tensor, offset: torch.Tensor, num_agents: int):
