@@ -33,7 +33,8 @@ eval:
   agents: [10]
   final_agents: [2, 5, 10, 15, 20]
   baselines: [centralized]
-  # the final table also runs guard:learned (swarm_rl/experts/guard.py): an agent that holds
-  # while it sees an uncovered target and no agent nearer to it heads for it, one that alone
-  # covers a target and sees no uncovered one stays on it (docs/guide.md, "The guard")
+  # the final table also runs guard:learned (swarm_rl/experts/guard.py): a holding agent that
+  # sees an uncovered target heads for it unless an agent free to go is nearer, the nearest
+  # agent on each target stays while it sees no uncovered one, and a holding free agent that
+  # sees nothing follows a relay of uncovered targets over the graph (docs/guide.md, "The guard")
   guard: true
