@@ -150,6 +150,32 @@ def test_assignment_guard_relays_an_uncovered_target_over_the_graph():
             _assign(agents, targets, adjacency, holding, rounds=bad)
 
 
+def test_assignment_guard_sends_only_the_nearer_of_two_keepers():
+    centres = _centres()
+    hold = hold_action(centres)
+    agents = torch.tensor([[[0.0, 0.0], [0.8, 0.0]]])
+    targets = torch.tensor([[[0.0, 0.05], [0.8, 0.05], [0.45, 0.45]]])  # each keeps one; target 2 uncovered
+    out = _assign(agents, targets, _adjacency(agents), _constant((1, 2), hold))
+    assert out[0, 1] == nearest_action(torch.tensor([-0.35, 0.45]), centres) and out[0, 0] == hold
+
+
+def test_assignment_guard_relays_along_the_shortest_path_and_never_away_from_a_target_in_sight():
+    centres = _centres()
+    hold = hold_action(centres)
+    east, north = (int(nearest_action(torch.tensor(offset), centres)) for offset in ([0.4, 0.0], [0.0, 0.4]))
+    agents = torch.tensor([[[0.0, 0.0], [0.0, 0.95], [0.5, 0.0]]])  # agent 0 sees both keepers, they not each other
+    targets = torch.tensor([[[0.0, 1.0], [0.55, 0.0], [0.0, 1.75], [1.4, 0.0]]])
+    # keeper 1 is 0.8 from uncovered target 2 but 0.95 away; keeper 2 is 0.9 from target 3 but 0.5 away
+    out = _assign(agents, targets, _adjacency(agents), _constant((1, 3), hold))
+    assert out[0, 0] == east != north  # 0.5 + 0.9 < 0.95 + 0.8
+    agents = torch.tensor([[[0.0, 0.0], [0.6, 0.75], [-0.2, 0.0]]])
+    targets = torch.tensor([[[0.9, 0.0]]])  # agent 0 sees it, agent 1 (free, nearer) claims it, agent 2 is blind
+    out = _assign(agents, targets, _adjacency(agents), _constant((1, 3), hold))
+    assert out[0, 1] == nearest_action(torch.tensor([0.3, -0.75]), centres)
+    assert out[0, 0] == hold  # it defers; the relay must not lead it round through agent 2, away from the target
+    assert out[0, 2] == east  # agent 2 hears of the target from agent 0
+
+
 def test_assignment_guard_keeps_the_nearest_agent_on_each_covered_target():
     centres = _centres()
     hold = hold_action(centres)
