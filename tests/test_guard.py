@@ -218,6 +218,14 @@ def test_assignment_guard_heads_for_the_nearest_of_its_targets_and_reads_either_
     assert (dense != action).any() and (dense == action).any()
 
 
+def test_both_guards_pass_an_empty_swarm_through():
+    centres = _centres()
+    none, action = torch.zeros(2, 0, 2), torch.zeros(2, 0, dtype=torch.int64)
+    graph = torch.zeros(2, 0, 0, dtype=torch.bool)
+    assert rendezvous_guard(none, graph, centres, action=action, eps=EPS_RV).shape == (2, 0)
+    assert assignment_guard(none, none, graph, centres, action=action, eps=EPS_PA, d_lim=D_LIM).shape == (2, 0)
+
+
 class Constant(TensorDictModuleBase):
     """Every agent takes one action."""
 

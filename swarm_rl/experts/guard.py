@@ -83,6 +83,8 @@ def rendezvous_guard(
     :func:`~swarm_rl.experts.laws.circumcenter_law`, failed [*B, K] bool: agents that no
     longer move (left out, as the goal's diameter leaves them) -> [*B, K] int64
     """
+    if positions.shape[-2] == 0:  # an empty swarm: nothing to guard
+        return action.long()
     offsets, seen = local_view(positions, graph, relative)  # [*B, K, N, 2], [*B, K, N]
     if failed is not None:  # a working agent sees the working ones (itself among them); failed agents do not move
         working = seen & ~seen_values(failed.unsqueeze(-1), graph).squeeze(-1)
@@ -137,6 +139,8 @@ def assignment_guard(
                          f"that could share its target), got eps = {eps:g}, d_lim = {d_lim:g}")
     if not isinstance(rounds, int) or isinstance(rounds, bool) or rounds < 1:
         raise ValueError(f"the particle-assignment guard's relay rounds must be an integer >= 1, got {rounds!r}")
+    if positions.shape[-2] == 0:  # an empty swarm: nothing to guard
+        return action.long()
     shape, flat = positions.shape[:-1], positions.shape[:-1].numel()
     pairs = radius_pairs(positions, targets, radius=max(d_lim, eps))
     gap = torch.stack([pairs.dx, pairs.dy], dim=-1)  # [E, 2] target - agent
