@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from swarm_rl.cli import main
-from swarm_rl.reproduce import SECTIONS, assignment, comm_sweep, performance
+from swarm_rl.reproduce import SECTIONS, assignment, comm_sweep, controller, performance
 from swarm_rl.reproduce.comm_analysis import intent_alignment, opposite_observation
 from swarm_rl.reproduce.snapshots import diameter_gap
 from swarm_rl.reproduce.stats import t_interval, wilson_interval
@@ -21,6 +21,7 @@ FIGURES = [
     "comm_sweep/comm_sweep.png", "comm_analysis/action_probabilities.png", "comm_analysis/intent.png",
     "assignment/trajectories.png", "assignment/performance.png", "robustness/robustness.png",
     "animations/rendezvous.gif", "animations/particle_assignment.gif",
+    "controller/starts.png", "controller/assignment.png",
 ]
 VERDICTS = ("holds", "partly", "does not hold")
 
@@ -87,6 +88,51 @@ def test_claims_table_has_a_computed_verdict_per_claim(quick_run):
     assert all(c["verdict"] in VERDICTS and (quick_run / c["figure"]).is_file() for c in claims)
     report = (quick_run / "report.md").read_text()
     assert all(f"**{c['verdict']}**" in report for c in claims)
+
+
+def test_controller_section_runs_the_deployed_policies_and_states_each_target(quick_run):
+    data = _section(quick_run, "controller")
+    assert data["policies"]["deployed_n25"].startswith("shield:guard:")
+    assert data["policies"]["deployed_pa_n25_k20"].startswith("guard:")
+    assert set(data["starts"]) == set(controller.QUICK_STARTS)
+    _check_rows(data["assignment"], controller.PA_POLICIES, controller.PA_TRIALS[1])
+    report = (quick_run / "report.md").read_text()
+    assert "| target (issue 12) | measured | verdict |" in report
+    assert all(f"| {t['target']} | {t['figure']} | **{t['verdict']}** |" in report for t in controller.targets(data))
+
+
+def _row(policy, k, cr=100.0, mean=10.0, **extra):
+    return {"policy": policy, "num_agents": k, "convergence_rate": cr, "mean_time": mean, "trials": 20, **extra}
+
+
+def _controller_data(*, ring_cr=100.0, ring_time=11.0, hold=100.0, p95=14.0, pa50_time=14.0):
+    starts = {"disc": [_row("centralized", 50), _row("deployed_n25", 50, mean=10.5)],
+              "ring": [_row("centralized", 50), _row("deployed_n25", 50, cr=ring_cr, mean=ring_time)]}
+    hold_rows = [_row("centralized", 100, hold_rate=100.0, p95_time=10.0),
+                 _row("deployed_n25", 100, hold_rate=hold, p95_time=p95)]
+    size = [_row("centralized", 500), _row("deployed_n25", 500, cr=92.0)]
+    assignment = [_row(p, k, mean=10.0 if p == "centralized" else 12.0) for p in controller.PA_POLICIES for k in (10, 20)]
+    assignment += [_row("centralized", 50), _row("deployed_pa_n25", 50, cr=91.0, mean=pa50_time),
+                   _row("deployed_pa_n25_k20", 50, cr=99.0, mean=14.0)]
+    return {"starts": starts, "hold": hold_rows, "hold_steps": 300, "size": size, "assignment": assignment}
+
+
+def _verdict(data, start):
+    (target,) = [t for t in controller.targets(data) if t["target"].startswith(start)]
+    return target["verdict"]
+
+
+def test_controller_targets_are_met_only_where_every_cell_passes():
+    assert {t["verdict"] for t in controller.targets(_controller_data())} == {"met"}
+    assert _verdict(_controller_data(ring_cr=90.0), "Start families") == "missed"
+    assert _verdict(_controller_data(ring_time=13.5), "Start families") == "missed"  # 1.35x the expert
+    assert _verdict(_controller_data(hold=94.0), "Hold") == "missed"
+    assert _verdict(_controller_data(p95=15.5), "Tail") == "missed"  # > 1.5x the expert's mean 10
+    late = _controller_data(pa50_time=16.0)  # 1.6x the expert at K = 50
+    assert _verdict(late, "Particle assignment, deployed_pa_n25: CR >= 90%") == "missed"
+    assert _verdict(late, "Particle assignment, deployed_pa_n25: CR >= 95%") == "met"  # K <= 20 untouched
+    assert _verdict(late, "Particle assignment, deployed_pa_n25_k20: CR >= 90%") == "met"
+    assert _verdict(_controller_data(), "Size: CR >= 90% at K = 500") == "met"
 
 
 def test_one_section_reruns_alone_and_trains_a_missing_sweep_policy(quick_run, tmp_path):

@@ -13,6 +13,7 @@ from swarm_rl.reproduce import (
     assignment,
     comm_analysis,
     comm_sweep,
+    controller,
     guided_navigation,
     performance,
     robustness,
@@ -22,6 +23,6 @@ from swarm_rl.reproduce.common import Settings
 from swarm_rl.reproduce.runner import reproduce
 
 SECTIONS = {m.NAME: m for m in (performance, snapshots, comm_sweep, comm_analysis, assignment, guided_navigation,
-                                 animations, robustness)}
+                                 animations, robustness, controller)}
 
 __all__ = ["SECTIONS", "Settings", "reproduce"]

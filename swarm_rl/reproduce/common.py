@@ -42,6 +42,7 @@ class Settings:
         "learned_n25": CHECKPOINTS / "rendezvous_n25.pt",
         "learned_n0": CHECKPOINTS / "rendezvous_n0.pt",
         "learned_pa_n25": CHECKPOINTS / "particle_assignment_n25.pt",
+        "learned_pa_n25_k20": CHECKPOINTS / "particle_assignment_n25_k20.pt",
         **{f"learned_gn_n{n}": CHECKPOINTS / f"guided_navigation_n{n}.pt" for n in (0, 2, 25)},
     })
     command: str = ""
@@ -63,15 +64,17 @@ class LabelledPolicies:
 
 def evaluate_labelled(*, task: str, policies: dict[str, str | Path], trials_per_k: dict[int, int],
                       seed: int, progress: bool, deterministic: bool = True, hold_steps: int = 0,
-                      workers: int = 1) -> list[dict]:
+                      workers: int = 1, env_kwargs: dict | None = None) -> list[dict]:
     """``evaluate`` at each K with its own trial count (every policy on the same initial
     states of that K), each row with its 95% intervals (:func:`with_intervals`);
-    ``hold_steps``: the hold window after the goal (``evaluate``'s); ``workers``: its processes."""
+    ``hold_steps``: the hold window after the goal, ``workers``: processes, ``env_kwargs``:
+    env options (``evaluate``'s)."""
     rows = []
-    for k, trials in trials_per_k.items():
-        rows += evaluate(task=task, policies=list(policies), agents=[k], trials=trials, seed=seed,
+    for trials in dict.fromkeys(trials_per_k.values()):  # one evaluate (one worker pool) per trial count
+        agents = [k for k, n in trials_per_k.items() if n == trials]
+        rows += evaluate(task=task, policies=list(policies), agents=agents, trials=trials, seed=seed,
                          make_policy=LabelledPolicies(policies), deterministic=deterministic,
-                         hold_steps=hold_steps, workers=workers, progress=progress)
+                         hold_steps=hold_steps, workers=workers, progress=progress, env_kwargs=env_kwargs)
     return [with_intervals(r) for r in rows]
 
 
@@ -80,12 +83,12 @@ def checkpoint_info(path: str | Path) -> dict:
     from swarm_rl.io.checkpoint import load
 
     payload = load(path)
-    return {"path": _relative(path), "task": payload["task"], "net": payload["net"],
+    return {"path": relative_path(path), "task": payload["task"], "net": payload["net"],
             "iteration": payload.get("iteration"), "config": payload.get("config"),
             "versions": payload.get("versions")}
 
 
-def _relative(path: str | Path) -> str:
+def relative_path(path: str | Path) -> str:
     path = Path(path).resolve()
     return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
 

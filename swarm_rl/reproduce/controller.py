@@ -1,0 +1,182 @@
+"""Beyond the paper: the shipped policies as a robot would run them, behind the connectivity
+shield and the task's guard (``shield:guard:NAME`` for rendezvous, ``guard:NAME`` for
+particle assignment), against the controller targets of issue 12: the swarm stays met, every
+start family converges, large swarms converge, particle assignment converges at K = 50.
+Every verdict is computed from the tables of this run (:func:`targets`)."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+
+from swarm_rl.envs.starts import START_FAMILIES
+from swarm_rl.reproduce.common import (
+    Settings,
+    cell,
+    checkpoint_info,
+    evaluate_labelled,
+    hold_table,
+    markdown_table,
+    relative_path,
+)
+from swarm_rl.reproduce.figures import plot_with_intervals, save
+
+NAME = "controller"
+TITLE = "Beyond the paper: the policies as controllers (shield and guard)"
+RV_POLICIES = ["centralized", "deployed_n25"]  # deployed_n25 = shield:guard:<learned_n25>
+PA_POLICIES = ["centralized", "deployed_pa_n25", "deployed_pa_n25_k20"]  # guard:<...>
+# (full, quick) sizes: K -> trials
+STARTS_TRIALS = ({50: 20, 100: 20}, {10: 2})
+QUICK_STARTS = ("line",)
+HOLD_TRIALS = ({10: 25, 20: 25, 50: 25, 100: 25}, {10: 2})
+HOLD_STEPS = (300, 5)
+SIZE_TRIALS = ({200: 25, 500: 25}, {20: 2})
+PA_TRIALS = ({5: 100, 10: 100, 15: 100, 20: 100, 50: 100}, {5: 2, 10: 2})
+# issue 12's thresholds
+HOLD_MIN, STARTS_MIN, STARTS_RATIO, P95_RATIO = 95, 95, 1.3, 1.5
+SIZE_MIN = {200: 95, 500: 90}
+PA_SMALL_MIN, PA_SMALL_RATIO, PA_LARGE_K, PA_LARGE_MIN, PA_LARGE_RATIO = 95, 1.3, 50, 90, 1.5
+
+
+def run(out_dir: Path, settings: Settings) -> dict:
+    t0 = time.perf_counter()
+    pick = 1 if settings.quick else 0
+    path = settings.checkpoints
+    rv = {"centralized": "centralized", "deployed_n25": f"shield:guard:{path['learned_n25']}"}
+    pa = {"centralized": "centralized", "deployed_pa_n25": f"guard:{path['learned_pa_n25']}",
+          "deployed_pa_n25_k20": f"guard:{path['learned_pa_n25_k20']}"}
+    shown = {"deployed_n25": f"shield:guard:{relative_path(path['learned_n25'])}",
+             **{label: f"guard:{relative_path(path[label.replace('deployed', 'learned')])}" for label in PA_POLICIES[1:]}}
+    common = dict(seed=settings.seed, progress=settings.progress, workers=settings.workers)
+    starts = {family: evaluate_labelled(task="rendezvous", policies=rv, trials_per_k=STARTS_TRIALS[pick],
+                                        env_kwargs={"start": family}, **common)
+              for family in (QUICK_STARTS if settings.quick else START_FAMILIES)}
+    hold = evaluate_labelled(task="rendezvous", policies=rv, trials_per_k=HOLD_TRIALS[pick],
+                             hold_steps=HOLD_STEPS[pick], **common)
+    size = evaluate_labelled(task="rendezvous", policies=rv, trials_per_k=SIZE_TRIALS[pick], **common)
+    assignment = evaluate_labelled(task="particle_assignment", policies=pa, trials_per_k=PA_TRIALS[pick], **common)
+    folder = Path(out_dir) / NAME
+    figures = [_plot_starts(starts, folder / "starts.png"),
+               plot_with_intervals(assignment, folder / "assignment.png", policies=PA_POLICIES, time_name="t_PA",
+                                   title=f"particle assignment behind the guard, seed {settings.seed}")]
+    return {
+        "title": TITLE, "seed": settings.seed, "policies": shown, "starts": starts, "hold": hold,
+        "hold_steps": HOLD_STEPS[pick], "size": size, "assignment": assignment,
+        "figures": [str(f.relative_to(out_dir)) for f in figures],
+        "checkpoints": [checkpoint_info(path[k]) for k in ("learned_n25", "learned_pa_n25", "learned_pa_n25_k20")],
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def _ratio(rows: list[dict], policy: str, k: int) -> float:
+    """Mean time of ``policy`` over the expert's at ``k`` (NaN if either never converged)."""
+    return cell(rows, policy, k)["mean_time"] / cell(rows, "centralized", k)["mean_time"]
+
+
+def _plot_starts(starts: dict, path: Path) -> Path:
+    """Per start family and K: the deployed policy's CR and its mean t_RV over the expert's."""
+    families = list(starts)
+    ks = sorted({r["num_agents"] for rows in starts.values() for r in rows})
+    fig, (ax_cr, ax_t) = plt.subplots(1, 2, figsize=(11, 3.8), constrained_layout=True)
+    width = 0.8 / len(ks)
+    for i, k in enumerate(ks):
+        x = [j + (i - (len(ks) - 1) / 2) * width for j in range(len(families))]
+        ax_cr.bar(x, [cell(starts[f], "deployed_n25", k)["convergence_rate"] for f in families], width, label=f"K = {k}")
+        ax_t.bar(x, [_ratio(starts[f], "deployed_n25", k) for f in families], width, label=f"K = {k}")
+    ax_cr.axhline(STARTS_MIN, color="black", lw=0.8, ls="--")
+    ax_t.axhline(STARTS_RATIO, color="black", lw=0.8, ls="--")
+    ax_t.axhline(1.0, color="gray", lw=0.6)
+    ax_cr.set(ylabel="convergence rate [%]", ylim=(0, 105), title="shield:guard:learned, CR (target: dashed)")
+    ax_t.set(ylabel="mean t_RV / expert's", title="time over the expert's (target: dashed)")
+    for ax in (ax_cr, ax_t):
+        ax.set_xticks(range(len(families)), families, rotation=30)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3, axis="y")
+    return save(fig, path)
+
+
+def targets(data: dict) -> list[dict]:
+    """Issue 12's controller targets, each ``{"target", "figure", "verdict"}`` with the
+    verdict "met" or "missed" computed from the run's rows."""
+    out = []
+
+    def add(target: str, ok: bool, figure: str):
+        out.append({"target": target, "figure": figure, "verdict": "met" if ok else "missed"})
+
+    hold = [r for r in data["hold"] if r["policy"] == "deployed_n25"]
+    add(f"Hold: >= {HOLD_MIN}% of converged swarms stay met {data['hold_steps']} steps, centroid within 0.5 d_lim",
+        all(r["hold_rate"] >= HOLD_MIN for r in hold),
+        ", ".join(f"K = {r['num_agents']}: {r['hold_rate']:.0f}%" for r in hold))
+    worst = [(f, k, cell(rows, "deployed_n25", k)["convergence_rate"], _ratio(rows, "deployed_n25", k))
+             for f, rows in data["starts"].items() for k in sorted({r["num_agents"] for r in rows})]
+    lowest, slowest = min(worst, key=lambda w: w[2]), max(worst, key=lambda w: w[3] if w[3] == w[3] else math.inf)
+    add(f"Start families: CR >= {STARTS_MIN}% within {STARTS_RATIO}x the expert's mean on every family and K",
+        all(cr >= STARTS_MIN and ratio <= STARTS_RATIO for _, _, cr, ratio in worst),
+        f"{len(data['starts'])} families; lowest CR {lowest[2]:.0f}% ({lowest[0]}, K = {lowest[1]}), "
+        f"largest time ratio {slowest[3]:.2f}x ({slowest[0]}, K = {slowest[1]})")
+    k_top = max(r["num_agents"] for r in hold)
+    p95, expert = cell(data["hold"], "deployed_n25", k_top)["p95_time"], cell(data["hold"], "centralized", k_top)["mean_time"]
+    add(f"Tail: at the largest K the 95th percentile of t_RV <= {P95_RATIO}x the expert's mean",
+        p95 <= P95_RATIO * expert, f"K = {k_top}: p95 {p95:.0f} against {P95_RATIO * expert:.1f}")
+    for r in (r for r in data["size"] if r["policy"] == "deployed_n25"):
+        k = r["num_agents"]
+        least = SIZE_MIN.get(k, max(SIZE_MIN.values()))
+        add(f"Size: CR >= {least}% at K = {k}", r["convergence_rate"] >= least,
+            f"{r['convergence_rate']:.0f}% of {r['trials']}, mean {r['mean_time']:.1f} "
+            f"(expert {cell(data['size'], 'centralized', k)['mean_time']:.1f})")
+    rows = data["assignment"]
+    ks = sorted({r["num_agents"] for r in rows})
+    small, large = [k for k in ks if k <= 20], [k for k in ks if k >= PA_LARGE_K]
+    for policy in PA_POLICIES[1:]:
+        for group, least, limit in ((small, PA_SMALL_MIN, PA_SMALL_RATIO), (large, PA_LARGE_MIN, PA_LARGE_RATIO)):
+            if not group:
+                continue
+            cells = [(k, cell(rows, policy, k)["convergence_rate"], _ratio(rows, policy, k)) for k in group]
+            add(f"Particle assignment, {policy}: CR >= {least}% within {limit}x at K = {group}",
+                all(cr >= least and ratio <= limit for _, cr, ratio in cells),
+                ", ".join(f"K = {k}: {cr:.0f}% / {ratio:.2f}x" for k, cr, ratio in cells))
+    return out
+
+
+def _starts_table(starts: dict) -> str:
+    ks = sorted({r["num_agents"] for rows in starts.values() for r in rows})
+    lines = ["| start | " + " | ".join(f"K = {k}: CR % / mean t_RV (x expert's)" for k in ks) + " |",
+             "|---|" + "---|" * len(ks)]
+    for family, rows in starts.items():
+        cells = []
+        for k in ks:
+            r = cell(rows, "deployed_n25", k)
+            cells.append(f"{r['convergence_rate']:.0f} / {r['mean_time']:.1f} ({_ratio(rows, 'deployed_n25', k):.2f}x)")
+        lines.append(f"| {family} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def markdown(data: dict) -> str:
+    policies = "; ".join(f"`{label}` = `{name}`" for label, name in data["policies"].items())
+    rows = "\n".join(f"| {t['target']} | {t['figure']} | **{t['verdict']}** |" for t in targets(data))
+    return (
+        "Not in the paper: the shipped policies as a robot would run them. The connectivity shield "
+        "filters actions so that no link of the start breaks; the guard replaces an action where the "
+        "agent's own view shows it wrong (docs/guide.md, \"The guard\"). Policies: " + policies
+        + f". Evaluation seed {data['seed']}, most likely action, paired initial states per K.\n\n"
+        + "| target (issue 12) | measured | verdict |\n|---|---|---|\n" + rows
+        + "\n\n(The training-seed targets need three trainings each: docs/results/controller_guard, "
+        "docs/results/assignment_guard.)\n\n"
+        + "Rendezvous from every start family (same density as the disc, connected):\n\n"
+        + _starts_table(data["starts"]) + f"\n\n![starts]({data['figures'][0]})\n\n"
+        + f"Rendezvous hold after the goal ({data['hold_steps']} steps; hold % of the converged trials / "
+        "largest centroid drift, d_lim) and convergence, disc starts:\n\n"
+        + hold_table(data["hold"], RV_POLICIES) + "\n\n" + markdown_table(data["hold"], RV_POLICIES) + "\n\n"
+        + "Larger swarms, disc starts:\n\n" + markdown_table(data["size"], RV_POLICIES) + "\n\n"
+        + "Particle assignment behind the guard (`deployed_pa_n25_k20`: trained on K = 20, an extension "
+        "of the paper's K = 10):\n\n" + markdown_table(data["assignment"], PA_POLICIES)
+        + f"\n\n![assignment]({data['figures'][1]})\n"
+    )
+
+
+def claims(data: dict) -> list[dict]:
+    """None: this section checks targets beyond the paper (:func:`targets`), not its claims."""
+    return []
