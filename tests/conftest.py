@@ -57,7 +57,7 @@ def _train_until_killed(args: list[str], out_dir, *, iterations: int, after: int
     checkpoint = out_dir / "checkpoint.pt"
     proc = subprocess.Popen([sys.executable, "-m", "swarm_rl.cli", "train", "--no-progress", *args],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 120
+    deadline = time.time() + 600  # a hang guard, not a speed limit (loaded machines take minutes)
     try:
         while time.time() < deadline:
             if checkpoint.exists() and ckpt.load(checkpoint)["iteration"] >= after:

@@ -38,7 +38,7 @@ def test_notebook_executes_with_tiny_sizes_and_shows_tables_plots_and_an_animati
             cell.outputs = []
     overrides = "\n".join(f"{name} = {value!r}" for name, value in TINY.items())
     nb.cells.insert(_parameters_cell(nb) + 1, nbformat.v4.new_code_cell(overrides))
-    NotebookClient(nb, timeout=50, kernel_name="python3",
+    NotebookClient(nb, timeout=300, kernel_name="python3",
                    resources={"metadata": {"path": str(NOTEBOOK.parent)}}).execute()  # raises on a failing cell
     tables = [o["data"]["text/markdown"] for o in _outputs(nb, "text/markdown")]
     for policy in ("centralized", "circumcenter", "learned n=25", "learned n=0", "learned PA n=25", "flocking",

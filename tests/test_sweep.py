@@ -35,6 +35,7 @@ TINY = [
     "eval.baselines=[]", "logger.backend=none", "buffer.capacity=20", "buffer.batch_size=4",
 ]
 ITERATIONS = 4
+HANG_S = 600  # a guard against a hung Ray run, not a speed limit: a loaded 2-core machine takes minutes
 
 
 def _tiny_sweep(tmp_path, *extra, axes="{seed: [0, 1], comm_size: [3]}"):
@@ -231,7 +232,8 @@ def ray_cluster():
 def test_ray_sweep_from_the_command_line_gives_the_local_policies(ray_cluster, local_sweep, tmp_path):
     out = tmp_path / "out"
     subprocess.run([sys.executable, "-m", "swarm_rl.cli", "sweep", str(local_sweep["config"]), "--out", str(out),
-                    "--backend", "ray", "--address", ray_cluster], check=True, capture_output=True, timeout=240)
+                    "--backend", "ray", "--address", ray_cluster], check=True, capture_output=True,
+                   timeout=HANG_S)
     assert [(r["run"], r["status"]) for r in _summary(out)] == [("n3_seed0", "done"), ("n3_seed1", "done")]
     for name in ("n3_seed0", "n3_seed1"):
         _assert_same_weights(_weights(out / name / "policy.pt"), _weights(local_sweep["out"] / name / "policy.pt"))
@@ -246,14 +248,16 @@ def test_a_killed_ray_worker_is_retried_and_resumes(ray_cluster, tmp_path):
     driver = threading.Thread(target=lambda: result.update(run_sweep([run], tmp_path / "out", backend="ray",
                                                                      log=lambda *_: None)))
     driver.start()
-    deadline = time.time() + 120
+    deadline = time.time() + HANG_S
     while time.time() < deadline:
         checkpoint = run.out_dir / "checkpoint.pt"
         if checkpoint.exists() and ckpt.load(checkpoint)["iteration"] >= 3:
             break
         time.sleep(0.2)
+    else:
+        pytest.fail(f"the ray run wrote no checkpoint of iteration 3 within {HANG_S} s")
     os.kill(json.loads((run.out_dir / "run.json").read_text())["pid"], signal.SIGKILL)
-    driver.join(timeout=180)
+    driver.join(timeout=HANG_S)
     done = result["results"]["n3_seed2"]
     assert done["attempt"] == 2 and 3 <= done["resumed_from"] < iterations, "the run was not killed mid-way"
     straight = tmp_path / "straight"
