@@ -176,8 +176,9 @@ def assignment_guard(
     others_only = seen & (link > 0)
     for _ in range(rounds):
         via = torch.where(others_only, seen_values(reach.view(*shape, 1), graph).reshape(flat, n) + link, torch.inf)
-        reach, hop = torch.minimum(reach, via.amin(-1)), via.argmin(-1)
-    relay = ~keeper & holding & ~sees_uncovered & via.gather(-1, hop.unsqueeze(-1)).squeeze(-1).isfinite()
+        best, hop = via.min(-1)  # the neighbour on the shortest path heard of this round
+        reach = torch.minimum(reach, best)
+    relay = ~keeper & holding & ~sees_uncovered & best.isfinite()
     relay_to = offsets.gather(1, hop.view(flat, 1, 1).expand(flat, 1, 2)).squeeze(1)
 
     go = claims & holding

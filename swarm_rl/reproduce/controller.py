@@ -26,8 +26,11 @@ from swarm_rl.reproduce.figures import plot_with_intervals, save
 
 NAME = "controller"
 TITLE = "Beyond the paper: the policies as controllers (shield and guard)"
-RV_POLICIES = ["centralized", "deployed_n25"]  # deployed_n25 = shield:guard:<learned_n25>
-PA_POLICIES = ["centralized", "deployed_pa_n25", "deployed_pa_n25_k20"]  # guard:<...>
+# label -> (wrapper, shipped policy of Settings.checkpoints)
+DEPLOYED = {"deployed_n25": ("shield:guard:", "learned_n25"), "deployed_pa_n25": ("guard:", "learned_pa_n25"),
+            "deployed_pa_n25_k20": ("guard:", "learned_pa_n25_k20")}
+RV_POLICIES = ["centralized", "deployed_n25"]
+PA_POLICIES = ["centralized", "deployed_pa_n25", "deployed_pa_n25_k20"]
 # (full, quick) sizes: K -> trials
 STARTS_TRIALS = ({50: 20, 100: 20}, {10: 2})
 QUICK_STARTS = ("line",)
@@ -44,12 +47,9 @@ PA_SMALL_MIN, PA_SMALL_RATIO, PA_LARGE_K, PA_LARGE_MIN, PA_LARGE_RATIO = 95, 1.3
 def run(out_dir: Path, settings: Settings) -> dict:
     t0 = time.perf_counter()
     pick = 1 if settings.quick else 0
-    path = settings.checkpoints
-    rv = {"centralized": "centralized", "deployed_n25": f"shield:guard:{path['learned_n25']}"}
-    pa = {"centralized": "centralized", "deployed_pa_n25": f"guard:{path['learned_pa_n25']}",
-          "deployed_pa_n25_k20": f"guard:{path['learned_pa_n25_k20']}"}
-    shown = {"deployed_n25": f"shield:guard:{relative_path(path['learned_n25'])}",
-             **{label: f"guard:{relative_path(path[label.replace('deployed', 'learned')])}" for label in PA_POLICIES[1:]}}
+    files = {label: settings.checkpoints[key] for label, (_, key) in DEPLOYED.items()}
+    names = {"centralized": "centralized", **{label: DEPLOYED[label][0] + str(f) for label, f in files.items()}}
+    rv, pa = ({label: names[label] for label in labels} for labels in (RV_POLICIES, PA_POLICIES))
     common = dict(seed=settings.seed, progress=settings.progress, workers=settings.workers)
     starts = {family: evaluate_labelled(task="rendezvous", policies=rv, trials_per_k=STARTS_TRIALS[pick],
                                         env_kwargs={"start": family}, **common)
@@ -63,10 +63,11 @@ def run(out_dir: Path, settings: Settings) -> dict:
                plot_with_intervals(assignment, folder / "assignment.png", policies=PA_POLICIES, time_name="t_PA",
                                    title=f"particle assignment behind the guard, seed {settings.seed}")]
     return {
-        "title": TITLE, "seed": settings.seed, "policies": shown, "starts": starts, "hold": hold,
+        "title": TITLE, "seed": settings.seed, "starts": starts, "hold": hold,
+        "policies": {label: DEPLOYED[label][0] + relative_path(f) for label, f in files.items()},
         "hold_steps": HOLD_STEPS[pick], "size": size, "assignment": assignment,
         "figures": [str(f.relative_to(out_dir)) for f in figures],
-        "checkpoints": [checkpoint_info(path[k]) for k in ("learned_n25", "learned_pa_n25", "learned_pa_n25_k20")],
+        "checkpoints": [checkpoint_info(f) for f in files.values()],
         "wall_s": time.perf_counter() - t0,
     }
 
