@@ -47,8 +47,9 @@ def pairwise_squared_distances(origins: torch.Tensor, points: torch.Tensor | Non
 
 
 def squared_norm(vectors: torch.Tensor) -> torch.Tensor:
-    """[..., 2] -> [...]"""
-    return vectors.square().sum(-1)
+    """[..., 2] -> [...]: ``x^2 + y^2`` from the two components (a reduction over a last
+    dimension of size 2 is several times slower on CPU; the sum is the same float)."""
+    return vectors[..., 0].square() + vectors[..., 1].square()
 
 
 def safe_norm(vectors: torch.Tensor) -> torch.Tensor:

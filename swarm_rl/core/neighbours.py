@@ -26,7 +26,8 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from swarm_rl.core.geometry import edge_bins_and_counts, pairwise_offsets, pairwise_squared_distances, visibility
+from swarm_rl.core.geometry import (edge_bins_and_counts, pairwise_offsets, pairwise_squared_distances, squared_norm,
+                                    visibility)
 
 CANDIDATE_CHUNK = 1 << 24  # candidate pairs examined at once (bounds the cell list's memory)
 ALL_PAIRS_BELOW = 1 << 18  # fewer pairs (B K M) than this: test them all, faster than a cell list
@@ -274,7 +275,7 @@ def diameter_sparse(positions: torch.Tensor, working: torch.Tensor | None = None
         return sq.flatten(-2).amax(-1).sqrt().view(batch)
     weight = w.to(x.dtype).unsqueeze(-1)
     centre = (x * weight).sum(1, keepdim=True) / weight.sum(1, keepdim=True).clamp_min(1)
-    r = torch.where(w, (x - centre).square().sum(-1).sqrt(), -torch.inf)  # [nb, K]
+    r = torch.where(w, squared_norm(x - centre).sqrt(), -torch.inf)  # [nb, K]
     angles = torch.arange(_DIRECTIONS, dtype=x.dtype, device=x.device) * (2 * math.pi / _DIRECTIONS)
     projection = x @ torch.stack([angles.cos(), angles.sin()])  # [nb, K, directions]
     extreme = torch.where(w.unsqueeze(-1), projection, -torch.inf).argmax(1)  # [nb, directions]

@@ -18,6 +18,8 @@ import itertools
 
 import torch
 
+from swarm_rl.core.geometry import squared_norm
+
 _RTOL = 1e-9
 _ATOL = 1e-12
 
@@ -36,7 +38,7 @@ _CANDIDATES = {m: _combinations(m) for m in (3, 4)}
 
 
 def _squared_distance(points: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
-    return (points - centre.unsqueeze(-2)).square().sum(-1)
+    return squared_norm(points - centre.unsqueeze(-2))
 
 
 def _inside(d2: torch.Tensor, r2: torch.Tensor, atol: torch.Tensor) -> torch.Tensor:
@@ -46,7 +48,7 @@ def _inside(d2: torch.Tensor, r2: torch.Tensor, atol: torch.Tensor) -> torch.Ten
 
 def _diameter_circles(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     centre = (a + b) / 2
-    return centre, (a - centre).square().sum(-1)
+    return centre, squared_norm(a - centre)
 
 
 def _circumcircles(
@@ -57,11 +59,11 @@ def _circumcircles(
     det = 2 * (b[..., 0] * c[..., 1] - b[..., 1] * c[..., 0])
     valid = det.abs() > atol
     det = torch.where(valid, det, 1.0)
-    bb, cc = b.square().sum(-1), c.square().sum(-1)
+    bb, cc = squared_norm(b), squared_norm(c)
     ux = (c[..., 1] * bb - b[..., 1] * cc) / det
     uy = (b[..., 0] * cc - c[..., 0] * bb) / det
     u = torch.stack([ux, uy], dim=-1)
-    r2 = torch.where(valid, u.square().sum(-1), torch.inf)
+    r2 = torch.where(valid, squared_norm(u), torch.inf)
     return a + u, r2
 
 
@@ -78,7 +80,7 @@ def _sec_of_few(points: torch.Tensor, atol: torch.Tensor):
     )
     centres = torch.cat([centre_p, centre_t], dim=1)  # [S, C, 2]
     r2 = torch.cat([r2_p, r2_t], dim=1)  # [S, C]
-    d2 = (points.unsqueeze(1) - centres.unsqueeze(2)).square().sum(-1)  # [S, C, m]
+    d2 = squared_norm(points.unsqueeze(1) - centres.unsqueeze(2))  # [S, C, m]
     encloses = _inside(d2, r2.unsqueeze(-1), atol[:, None, None]).all(-1)
     best = torch.where(encloses, r2, torch.inf).argmin(-1)  # [S]
     support = torch.cat([pairs, triples]).to(points.device)[best]

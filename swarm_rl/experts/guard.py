@@ -35,7 +35,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from swarm_rl import keys
-from swarm_rl.core.geometry import nearest_action, safe_norm
+from swarm_rl.core.geometry import nearest_action, safe_norm, squared_norm
 from swarm_rl.core.neighbours import cover_counts, radius_pairs
 from swarm_rl.core.sec import smallest_enclosing_circle
 from swarm_rl.experts.laws import local_view, seen_values
@@ -58,7 +58,7 @@ def _holds(action: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
 def _step_towards(offset: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
     """The action nearest ``offset`` [..., 2] among those that move (not "hold"): an agent
     told to move does, even when its goal lies within the hold cell. [...] int64"""
-    distance = (offset.unsqueeze(-2) - centres.to(offset)).square().sum(-1)  # [..., P]
+    distance = squared_norm(offset.unsqueeze(-2) - centres.to(offset))  # [..., P]
     return distance.masked_fill(safe_norm(centres) == 0, torch.inf).argmin(-1)
 
 

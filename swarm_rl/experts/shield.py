@@ -33,7 +33,7 @@ from torchrl.envs.utils import ExplorationType, exploration_type
 
 from swarm_rl import keys
 from swarm_rl.core.dynamics import clip_norm, double_integrator, pd_control
-from swarm_rl.core.geometry import safe_norm
+from swarm_rl.core.geometry import safe_norm, squared_norm
 from swarm_rl.core.neighbours import list_pairs
 
 
@@ -90,7 +90,7 @@ def link_keeping_actions(
 
     # protected links: seen, and braking points within d_lim
     i, j = graph_pairs(graph)
-    near = (b0[i] - b0[j]).square().sum(-1) <= d_lim * d_lim
+    near = squared_norm(b0[i] - b0[j]) <= d_lim * d_lim
     i, j = i[near], j[near]
 
     half = 0.5 * d_lim
@@ -148,7 +148,7 @@ class ConnectivityShield(TensorDictModuleBase):
             return tensordict
         logits = tensordict.get(keys.LOGITS, None)
         if logits is None:  # a law: the allowed waypoint nearest the chosen one
-            score = -(self.centres.unsqueeze(0) - self.centres[action].unsqueeze(-2)).square().sum(-1)
+            score = -squared_norm(self.centres.unsqueeze(0) - self.centres[action].unsqueeze(-2))
         else:
             score = logits
         score = score.masked_fill(~allowed, -torch.inf)

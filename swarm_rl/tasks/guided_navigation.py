@@ -34,7 +34,7 @@ from tensordict import TensorDict
 from torchrl.data import Binary, Unbounded
 
 from swarm_rl import keys
-from swarm_rl.core.geometry import nearest_action, radial_bins, visible_bins
+from swarm_rl.core.geometry import nearest_action, radial_bins, squared_norm, visible_bins
 from swarm_rl.core.neighbours import neighbour_view
 from swarm_rl.envs._base import SwarmEnv
 from swarm_rl.envs.checks import non_negative, positive
@@ -57,7 +57,7 @@ def guided_expert(positions: torch.Tensor, velocities: torch.Tensor, goal: torch
     neighbour lists [*B, K, D], centres [P, 2] -> [*B, K]
     """
     wanted = goal.unsqueeze(-2) - positions  # [*B, K, 2]
-    gap = (centres.to(wanted) - wanted.unsqueeze(-2)).square().sum(-1)  # [*B, K, P]
+    gap = squared_norm(centres.to(wanted) - wanted.unsqueeze(-2))  # [*B, K, P]
     allowed = link_keeping_actions(positions, velocities, graph, centres, d_lim=d_lim, dt=dt, kp=kp, kd=kd,
                                    u_max=u_max)
     return gap.masked_fill(~allowed, math.inf).argmin(-1)
@@ -175,7 +175,7 @@ class GuidedNavigationEnv(SwarmEnv):
         goal_bin = radial_bins(offset, r_in=self.r_in, num_sectors=self.num_sectors)  # [n, K]
         sees_goal = torch.nn.functional.one_hot(goal_bin, self.num_bins).to(torch.float32)
         sees_goal = sees_goal * state["informed"].unsqueeze(-1)  # [n, K, P]
-        arrived = offset.square().sum(-1) <= self.eps * self.eps  # [n, K]
+        arrived = squared_norm(offset) <= self.eps * self.eps  # [n, K]
         return {
             "observation": torch.cat([view.counts, sees_goal], dim=-1),
             **graph,
