@@ -30,11 +30,12 @@ def _policy(base_env, beta=0.0):
     return net, mixture, TensorDictSequential(make_actor(net), mixture)
 
 
-def _collection(workers, beta=0.0, seed=3, exploration="random"):
+def _collection(workers, beta=0.0, seed=3, exploration="random", prefetch=False):
     base = make_env("rendezvous", num_agents=K, batch_size=[E], seed=seed, expert_labels=True)
     net, mixture, policy = _policy(base, beta)
     collection = make_collection(base_env=base, env_kwargs={"expert_labels": True}, inflow_shape=net.inflow_shape,
-                                 policy=policy, steps=T, seed=seed, workers=workers, exploration=exploration)
+                                 policy=policy, steps=T, seed=seed, workers=workers, exploration=exploration,
+                                 prefetch=prefetch)
     return net, mixture, collection
 
 
@@ -165,3 +166,37 @@ def test_a_two_worker_ppo_run_repeats_exactly(tmp_path):
     for x, y in zip(runs[0]["net"].state_dict().values(), runs[1]["net"].state_dict().values(), strict=True):
         assert torch.equal(x, y)
     assert ckpt.load(tmp_path / "0" / "checkpoint.pt")["workers"] == 2
+
+
+def test_a_prefetched_batch_is_the_worker_batch_of_the_weights_sent_before_the_update():
+    net, _, prefetched = _collection(1, prefetch=True)
+    sent = {k: v.clone() for k, v in net.state_dict().items()}
+    prefetched.start(0)
+    with torch.no_grad():  # an update while the batch is being collected must not reach it
+        for p in net.parameters():
+            p.add_(1.0)
+    batch = prefetched.result()
+    prefetched.shutdown()
+    reference_net, _, reference = _collection(1, prefetch=True)
+    reference_net.load_state_dict(sent)
+    assert _same(batch, reference.batch(0))  # start and result in a row, the weights unchanged
+    reference_net.load_state_dict(net.state_dict())
+    assert not torch.equal(batch[keys.ACTION], reference.batch(0)[keys.ACTION])  # the weights do change a batch
+    reference.shutdown()
+
+
+def test_a_killed_prefetching_run_resumes_exactly(tmp_path, train_until_killed):
+    args = [*TINY, "collector.prefetch=true", "train.iterations=8", "logger.checkpoint_interval=1"]
+    straight = train(load_config([*args, f"logger.out_dir={tmp_path / 'straight'}"]), progress=False)
+    killed = tmp_path / "killed"
+    stopped_at = train_until_killed([*args, f"logger.out_dir={killed}"], killed, iterations=8)
+    assert ckpt.load(killed / "checkpoint.pt")["collector_policy"] is not None
+    resumed = train(load_config([*args, f"logger.out_dir={killed}"]), resume=True, progress=False)
+    assert len(resumed["history"]) == 8 - stopped_at
+    for x, y in zip(straight["net"].state_dict().values(), resumed["net"].state_dict().values(), strict=True):
+        assert torch.equal(x, y)
+    unprefetched = train(load_config([*TINY, "train.iterations=8", f"logger.out_dir={tmp_path / 'serial'}"]),
+                         progress=False)["net"]
+    assert not torch.equal(unprefetched.state_dict()["mlp.0.weight"], straight["net"].state_dict()["mlp.0.weight"])
+    with pytest.raises(ValueError, match="collector.prefetch"):
+        train(load_config([*TINY, "train.iterations=9", f"logger.out_dir={killed}"]), resume=True, progress=False)

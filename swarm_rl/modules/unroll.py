@@ -40,7 +40,7 @@ def unroll(net: DistributedPolicyNet, segment: TensorDictBase) -> torch.Tensor:
     inflow = segment.get(keys.MESSAGE)[:, 0].detach()
     logits = []
     for t in range(segment.shape[1]):
-        if is_init is not None:
+        if is_init is not None and bool(is_init[:, t].any()):  # most steps start no episode
             first = is_init[:, t].reshape(-1, *([1] * (inflow.ndim - 1)))
             inflow = torch.where(first, 0.0, inflow)
         step_logits, inflow = net.step(observation[:, t], inflow, bins[:, t],

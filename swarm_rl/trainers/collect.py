@@ -18,11 +18,18 @@
 - ``backend = "ray"``: torchrl's ``RayCollector`` with one remote collector per worker
   (:class:`SeededCollector`), reseeded the same way; it collects the same batches as the
   local ``W``-worker collector (``num_envs`` must split evenly).
+- ``prefetch`` (local worker processes, ``W >= 1``): the workers collect the next batch
+  while the trainer updates on this one, so collection and update run on two cores at
+  once. The next batch is then collected with the weights *before* the update of this
+  batch (one batch stale): fine for DAgger, whose labels come from the expert whatever
+  acted, not for on-policy PPO. The weights a batch in flight was started with are part
+  of the checkpoint (:meth:`Collection.sent_weights`), so a resumed run continues exactly.
 """
 
 from __future__ import annotations
 
 import importlib.util
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -111,22 +118,67 @@ class SeededCollector(Collector):
 class Collection:
     """``batch(iteration)``: the next ``[num_envs, steps]`` batch; ``shutdown()`` at the end.
 
-    With ``reseed`` (several workers) the policy's weights are sent and the workers reseeded
-    from ``batch_seed(seed, iteration)`` before each batch."""
+    With ``reseed`` (worker processes) the policy's weights are sent and the workers reseeded
+    from ``batch_seed(seed, iteration)`` before each batch. With ``prefetch`` (worker
+    processes only) ``start(iteration)`` sends them and lets the workers collect in the
+    background while the caller goes on; ``result()`` waits for that batch. ``batch`` is
+    the two in a row."""
 
-    def __init__(self, collector, *, seed: int, threads: int, reseed: bool, stacked: bool = False):
+    def __init__(self, collector, *, seed: int, threads: int, reseed: bool, stacked: bool = False,
+                 policy=None, prefetch: bool = False):
+        if prefetch and (not reseed or policy is None):
+            raise ValueError("prefetch needs worker processes and their policy (the in-process collector runs in the caller)")
         self.collector, self.seed, self.threads = collector, seed, threads
-        self.reseed, self.stacked = reseed, stacked
+        self.reseed, self.stacked, self.prefetch = reseed, stacked, prefetch
+        self.policy = policy
         self._batches = iter(collector)
+        self._started = False
+        self._pending: Future | None = None  # the batch the background thread collects
+        self._sent: dict | None = None
+        self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="collect") if prefetch else None
 
-    def batch(self, iteration: int) -> TensorDictBase:
+    def start(self, iteration: int, weights: dict | None = None) -> None:
+        """Send the policy's weights (or ``weights``, a :meth:`sent_weights` of a checkpoint)
+        and the seed of batch ``iteration`` and start collecting it (in the background with
+        ``prefetch``, else in :meth:`result`)."""
+        if self._started:
+            raise RuntimeError("a batch is already being collected: call result() first")
         if self.reseed:
+            current = None
+            if weights is not None:
+                current = {k: v.clone() for k, v in self.policy.state_dict().items()}
+                self.policy.load_state_dict(weights)
+            self._sent = {k: v.detach().clone() for k, v in self.policy.state_dict().items()}
             self.collector.update_policy_weights_()
+            if current is not None:
+                self.policy.load_state_dict(current)
             self.collector.set_seed(batch_seed(self.seed, iteration))
-        data = next(self._batches)
+        self._started = True
+        if self.prefetch:
+            self._pending = self._thread.submit(next, self._batches)
+
+    def result(self) -> TensorDictBase:
+        """The batch :meth:`start` began."""
+        if not self._started:
+            raise RuntimeError("no batch is being collected: call start(iteration) first")
+        pending, self._pending, self._started = self._pending, None, False
+        data = pending.result() if pending is not None else next(self._batches)
         return data.flatten(0, 1) if self.stacked else data  # Ray: [W, E / W, T] -> [E, T]
 
+    def batch(self, iteration: int) -> TensorDictBase:
+        self.start(iteration)
+        return self.result()
+
+    def sent_weights(self) -> dict | None:
+        """The policy's state dict as sent with the last :meth:`start` (the batch in flight
+        between two batches with ``prefetch``), or ``None``."""
+        return self._sent
+
     def shutdown(self) -> None:
+        if self._pending is not None:
+            self._pending.result()  # let the workers finish the batch in flight
+        if self._thread is not None:
+            self._thread.shutdown()
         self.collector.shutdown()
         torch.set_num_threads(self.threads)  # the multi-process collectors change it on shutdown
 
@@ -145,6 +197,7 @@ def make_collection(
     threads: int = 1,
     device: torch.device | str = "cpu",
     exploration: str = "random",
+    prefetch: bool = False,
 ) -> Collection:
     """The collection of a run on ``base_env`` (``num_envs`` swarms seeded ``seed``).
 
@@ -152,7 +205,9 @@ def make_collection(
     containers: the workers rebuild their shares from it). ``workers = 1`` collects on
     ``base_env`` itself, on ``device``; otherwise ``base_env`` only describes the run, and
     the workers simulate on the CPU (a GPU run collects with one worker). ``exploration``:
-    how the learner acts, ``"random"`` (sampled) or ``"deterministic"`` (most likely action)."""
+    how the learner acts, ``"random"`` (sampled) or ``"deterministic"`` (most likely action).
+    ``prefetch``: collect in worker processes (``workers`` of them, 1 included) a batch
+    ahead of the trainer (:class:`Collection`; the CPU only)."""
     if backend not in BACKENDS:
         raise ValueError(f"config field collector.backend must be one of {BACKENDS}, got {backend!r}")
     if exploration not in EXPLORATIONS:
@@ -160,27 +215,31 @@ def make_collection(
                          f"got {exploration!r}")
     num_envs = base_env.batch_size[0]
     common = dict(total_frames=-1, reset_at_each_iter=True, exploration_type=EXPLORATIONS[exploration])
-    if backend == "local" and workers == 1:
+    if backend == "local" and workers == 1 and not prefetch:
         collector = Collector(training_env(base_env, inflow_shape, device=device), policy,
                               frames_per_batch=num_envs * steps, device=device,
                               auto_register_policy_transforms=False, **common)
         return Collection(collector, seed=seed, threads=threads, reseed=False)
     if torch.device(device).type != "cpu":
-        raise ValueError(f"config field collector.workers: several collection workers run on the CPU only; "
-                         f"device {device} collects with collector.workers=1 and collector.backend=local")
+        raise ValueError(f"config field collector.workers: collection workers run on the CPU only; device "
+                         f"{device} collects with collector.workers=1, collector.prefetch=false and "
+                         f"collector.backend=local")
+    if prefetch and backend != "local":
+        raise ValueError("config field collector.prefetch: prefetching runs local worker processes; "
+                         "set collector.prefetch=false with collector.backend=ray")
     common["reset_at_each_iter"] = False  # the reset of set_seed, before every batch, starts it
     shares = split_envs(num_envs, workers)
     makers = [WorkerEnv(task=base_env.task, num_agents=base_env.num_agents, num_envs=n,
                         inflow_shape=tuple(inflow_shape), env_kwargs=env_kwargs) for n in shares]
     if backend == "ray":
         collector = _ray_collector(makers, policy, steps=steps, ray_address=ray_address, common=common)
-        return Collection(collector, seed=seed, threads=threads, reseed=True, stacked=True)
+        return Collection(collector, seed=seed, threads=threads, reseed=True, stacked=True, policy=policy)
     collector = MultiSyncCollector(
         makers, policy, frames_per_batch=[n * steps for n in shares], cat_results=0, use_buffers=True,
         num_threads=threads, num_sub_threads=1, auto_register_policy_transforms=False,
         weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)}, **common,
     )
-    return Collection(collector, seed=seed, threads=threads, reseed=True)
+    return Collection(collector, seed=seed, threads=threads, reseed=True, policy=policy, prefetch=prefetch)
 
 
 def _ray_collector(makers: list[WorkerEnv], policy, *, steps: int, ray_address: str | None, common: dict):

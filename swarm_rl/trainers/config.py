@@ -71,6 +71,12 @@ class CollectorSection:
     # overhead), and 2 workers measured 1.5x the wall time of 1 (docs/benchmarks.md, Cores).
     # A resumed run keeps its checkpoint's W. (trainers/collect.py)
     workers: Any = 1
+    # DAgger: the collection workers (collector.workers processes, 1 included) collect the
+    # next batch while the trainer updates on this one, so both run at once on two cores;
+    # that batch is collected by the weights before the update (one batch stale, which
+    # DAgger's expert labels do not mind). The CPU and the local backend only; PPO, which
+    # learns on-policy, never prefetches. (trainers/collect.py)
+    prefetch: bool = False
     backend: str = "local"  # "local" (processes on this machine) or "ray" (torchrl's RayCollector)
     # backend=ray: the Ray cluster to join (e.g. "127.0.0.1:6379"); null = the one this
     # process already runs, else a new local one on 127.0.0.1 with collector.workers CPUs
@@ -81,6 +87,9 @@ class CollectorSection:
 class BufferSection:
     capacity: int = 0  # segments kept for DAgger aggregation; 0 = learn from the latest batch only
     batch_size: int = 10  # segments per update when aggregating
+    # updates per collector batch when aggregating, each on batch_size segments drawn from the
+    # buffer; 0: collector.steps_per_batch / loss.segment_length (one per l steps, as without it)
+    updates: int = 0
 
 
 @dataclass
@@ -206,6 +215,7 @@ def _check(cfg: DictConfig) -> None:
          "collector.workers", f"must divide env.num_envs ({cfg.env.num_envs}) with collector.backend=ray")
     need(cfg.buffer.capacity >= 0, "buffer.capacity", "must be >= 0")
     need(cfg.buffer.batch_size >= 1, "buffer.batch_size", "must be >= 1")
+    need(cfg.buffer.updates >= 0, "buffer.updates", "must be >= 0 (0: one update per loss.segment_length steps)")
     need(cfg.ppo.epochs >= 1, "ppo.epochs", "must be >= 1")
     need(cfg.ppo.minibatch_size >= 1, "ppo.minibatch_size", "must be >= 1")
     need(cfg.ppo.clip_epsilon > 0, "ppo.clip_epsilon", "must be > 0")

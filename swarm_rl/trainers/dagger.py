@@ -52,7 +52,9 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
     net = DistributedPolicyNet(obs_dim=env.observation_dim, num_bins=env.num_bins,
                                comm_size=cfg.comm_size, **cfg.model).to(run.device)  # initialised on the CPU
     mixture = ExpertMixture(cfg.collector.beta)
-    collection = run.collection(TensorDictSequential(make_actor(net), mixture), inflow_shape=net.inflow_shape)
+    prefetch = bool(cfg.collector.prefetch) and run.device.type == "cpu"  # worker processes: the CPU only
+    collection = run.collection(TensorDictSequential(make_actor(net), mixture), inflow_shape=net.inflow_shape,
+                                prefetch=prefetch)
     loss_fn = ImitationLoss(net, hold_weight=cfg.loss.hold_weight)
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.train.lr)
     buffer = None
@@ -60,24 +62,38 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
         buffer = PackedReplayBuffer(capacity=cfg.buffer.capacity, batch_size=cfg.buffer.batch_size,
                                     num_agents=cfg.env.num_agents, num_bins=env.num_bins, device=run.device)
     start = run.restore(net, optimizer)
+    in_flight = None  # prefetch: the weights that collect the batch after the checkpoint's
     if run.state is not None:
         mixture.beta = run.state["beta"]
         if buffer is not None and run.state.get("buffer") is not None:
             buffer.load_state_dict(run.state["buffer"])
+        if run.state.get("prefetch", False) != prefetch:
+            raise ValueError(f"config field collector.prefetch: the checkpoint was collected with "
+                             f"collector.prefetch={not prefetch}; resume with that value to continue it exactly")
+        in_flight = run.state.get("collector_policy")  # None after the run's last batch
+    total = cfg.train.iterations
 
     def save(iteration: int, metrics: dict) -> None:
         run.save(iteration, metrics, net, optimizer, beta=mixture.beta,
-                 buffer=buffer.state_dict() if buffer is not None else None)
+                 buffer=buffer.state_dict() if buffer is not None else None,
+                 prefetch=prefetch, collector_policy=collection.sent_weights() if prefetch and iteration < total else None)
 
     # ----- training loop -----------------------------------------------------------
+    if prefetch and start < total:
+        collection.start(start, weights=in_flight)
     for iteration in run.batches(net, start, desc=f"dagger {cfg.task} n={cfg.comm_size}"):
         t0 = time.perf_counter()
-        batch = collection.batch(iteration)
+        if prefetch:
+            batch = collection.result()
+            if iteration + 1 < total:  # collected while this batch's updates run
+                collection.start(iteration + 1)
+        else:
+            batch = collection.batch(iteration)
         t1 = time.perf_counter()
         segments = to_segments(batch, length)  # [E, T / l, l]
         if buffer is not None:
             buffer.extend(segments.reshape(-1, length))
-            updates = [buffer.sample() for _ in range(segments.shape[1])]
+            updates = [buffer.sample() for _ in range(cfg.buffer.updates or segments.shape[1])]
         else:
             updates = [segments[:, u] for u in range(segments.shape[1])]
         losses, agreements = [], []

@@ -77,13 +77,14 @@ class Run:
     def checkpoint_path(self) -> Path:
         return self.out_dir / "checkpoint.pt"
 
-    def collection(self, policy, *, inflow_shape) -> Any:
-        """The run's collector (one process, ``collector.workers`` processes or Ray actors)."""
+    def collection(self, policy, *, inflow_shape, prefetch: bool = False) -> Any:
+        """The run's collector (one process, ``collector.workers`` processes or Ray actors);
+        ``prefetch``: its workers collect a batch ahead (:class:`~swarm_rl.trainers.collect.Collection`)."""
         c = self.cfg.collector
         return make_collection(base_env=self.env, env_kwargs=self.env_kwargs, inflow_shape=inflow_shape,
                                policy=policy, steps=c.steps_per_batch, seed=self.cfg.seed, workers=self.workers,
                                backend=c.backend, ray_address=c.ray_address, threads=self.cfg.train.threads,
-                               device=self.device, exploration=c.exploration)
+                               device=self.device, exploration=c.exploration, prefetch=prefetch)
 
     def restore(self, net, optimizer, modules: Mapping[str, torch.nn.Module] | None = None) -> int:
         """Load the resumed checkpoint into ``net``, ``optimizer``, ``modules`` (by checkpoint
