@@ -111,12 +111,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="simulate N more steps after each trial's goal time and report whether "
                          "the goal held all along with the centroid within 0.5 d_lim (hold %%), "
                          "the goal alone (met %%) and the centroid drift; default 0 (none); "
-                         "issue 12's check is 300")
+                         "300 checks that a swarm stays met")
     ev.add_argument("--device", default="cpu",
                     help="torch device of the environments and learned policies: cpu (default), cuda, cuda:N")
     ev.add_argument("--workers", type=_workers, default="auto", metavar="N",
                     help="processes running the (policy, K) cells side by side, with results identical "
-                         "to --workers 1 (default auto: every available core)")
+                         "to --workers 1 (default auto: every available core, one for a small evaluation)")
     ev.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
     rd = sub.add_parser("render", help="draw one episode as a GIF and a PNG of chosen frames")
@@ -202,7 +202,6 @@ def _sweep(args) -> None:
 
 
 def _evaluate(args) -> None:
-    from swarm_rl.parallel import worker_count
     from swarm_rl.devices import check_device
     from swarm_rl.evaluation import evaluate, format_table, write_results
     from swarm_rl.transforms import Faults
@@ -217,7 +216,7 @@ def _evaluate(args) -> None:
     rows = evaluate(task=args.task, policies=policies, agents=agents, trials=args.trials,
                     seed=args.seed, env_kwargs=env_options(args.task, args.env),
                     deterministic=not args.stochastic, faults=faults, hold_steps=args.hold_steps,
-                    device=device, workers=worker_count(args.workers), progress=not args.no_progress)
+                    device=device, workers=args.workers, progress=not args.no_progress)
     paths = write_results(rows, args.out)
     print(format_table(rows))
     print("wrote " + ", ".join(str(p) for p in paths.values()))

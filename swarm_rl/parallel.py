@@ -22,9 +22,16 @@ def available_cpus() -> int:
         return os.cpu_count() or 1
 
 
-def worker_count(value: int | str) -> int:
-    """A ``workers`` option: ``"auto"`` is every available core, an integer itself."""
-    return available_cpus() if value == "auto" else value
+POOL_MIN_WORK = 1000  # work units (the caller's own) below which "auto" stays in this process
+
+
+def worker_count(value: int | str, *, work: int | None = None) -> int:
+    """A ``workers`` option: an integer is itself; ``"auto"`` is every available core, or 1
+    when the caller's estimate of the ``work`` is below :data:`POOL_MIN_WORK` (spawned
+    processes take seconds to start, longer than small jobs run)."""
+    if value != "auto":
+        return value
+    return 1 if work is not None and work < POOL_MIN_WORK else available_cpus()
 
 
 def _init_worker(threads: int) -> None:

@@ -69,3 +69,9 @@ def _train_until_killed(args: list[str], out_dir, *, iterations: int, after: int
     stopped_at = ckpt.load(checkpoint)["iteration"]
     assert after <= stopped_at < iterations, "the run was not interrupted mid-way"
     return stopped_at
+
+
+def pytest_collection_modifyitems(config, items):
+    """The tests marked ``slow`` first (a stable sort), so that pytest-xdist spreads them over
+    its workers before the many quick ones instead of leaving one last on a single worker."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)

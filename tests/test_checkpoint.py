@@ -70,6 +70,7 @@ def test_a_truncated_checkpoint_is_a_clear_error(tmp_path, fraction, capsys):
     assert str(path) in _one_line_error(capsys)
 
 
+@pytest.mark.slow
 def test_a_truncated_training_checkpoint_cannot_be_resumed_and_says_so(tmp_path):
     cfg = load_config(["env.num_agents=3", "env.num_envs=2", "collector.steps_per_batch=6", "loss.segment_length=3",
                        "model.hidden=[8]", "comm_size=2", "eval.interval=0", "eval.final_agents=[3]",
@@ -156,6 +157,7 @@ def test_pin_keeps_the_users_choice_and_can_be_switched_off(monkeypatch):
     assert set(numerics.describe()) == {"cpu", "aten_cpu_capability", "mkl_cbwr", "threads"}
 
 
+@pytest.mark.slow
 def test_the_cli_pins_the_kernels_before_torch_runs_any_and_records_them(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("ATEN_CPU_CAPABILITY", "MKL_CBWR", "SWARM_RL_NUMERICS")}
     native = subprocess.run([sys.executable, "-c", "import torch; print(torch.backends.cpu.get_cpu_capability())"],

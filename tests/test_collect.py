@@ -88,6 +88,7 @@ def test_one_worker_collects_exactly_the_batches_of_the_trainers_former_collecto
     former.shutdown()
 
 
+@pytest.mark.slow
 def test_two_workers_repeat_their_batches_exactly_and_each_batch_draws_new_starts():
     runs = []
     for _ in range(2):
@@ -102,6 +103,7 @@ def test_two_workers_repeat_their_batches_exactly_and_each_batch_draws_new_start
     assert not torch.equal(first[:2], first[3:])  # worker 1 (swarms 3, 4) drew other starts than worker 0
 
 
+@pytest.mark.slow
 def test_workers_act_with_the_weights_and_beta_of_the_latest_update():
     net, mixture, collection = _collection(workers=2, beta=1.0)
     driven_by_expert = collection.batch(0)
@@ -117,6 +119,7 @@ def test_workers_act_with_the_weights_and_beta_of_the_latest_update():
     assert not torch.equal(learner[keys.ACTION], learner[keys.EXPERT_ACTION])  # and beta = 0
 
 
+@pytest.mark.slow
 def test_a_killed_two_worker_run_resumes_exactly(tmp_path, train_until_killed):
     args = [*TINY, "collector.workers=2", "train.iterations=8", "logger.checkpoint_interval=1"]
     straight = train(load_config([*args, f"logger.out_dir={tmp_path / 'straight'}"]), progress=False)
@@ -132,6 +135,7 @@ def test_a_killed_two_worker_run_resumes_exactly(tmp_path, train_until_killed):
               resume=True, progress=False)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("workers", [1, 2])
 def test_deterministic_exploration_collects_the_learners_most_likely_actions(workers):
     for exploration, argmax in (("deterministic", True), ("random", False)):
@@ -155,6 +159,7 @@ def test_bad_collector_config_is_a_one_line_error_naming_the_field(override, rul
     assert rule in err and err.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_a_two_worker_ppo_run_repeats_exactly(tmp_path):
     from swarm_rl.trainers import finetune_ppo
 
@@ -168,6 +173,7 @@ def test_a_two_worker_ppo_run_repeats_exactly(tmp_path):
     assert ckpt.load(tmp_path / "0" / "checkpoint.pt")["workers"] == 2
 
 
+@pytest.mark.slow
 def test_a_prefetched_batch_is_the_worker_batch_of_the_weights_sent_before_the_update():
     net, _, prefetched = _collection(1, prefetch=True)
     sent = {k: v.clone() for k, v in net.state_dict().items()}
@@ -185,6 +191,7 @@ def test_a_prefetched_batch_is_the_worker_batch_of_the_weights_sent_before_the_u
     reference.shutdown()
 
 
+@pytest.mark.slow
 def test_a_killed_prefetching_run_resumes_exactly(tmp_path, train_until_killed):
     args = [*TINY, "collector.prefetch=true", "train.iterations=8", "logger.checkpoint_interval=1"]
     straight = train(load_config([*args, f"logger.out_dir={tmp_path / 'straight'}"]), progress=False)

@@ -128,6 +128,7 @@ def test_transforms_on_the_device_reproduce_the_envs_output(device):
             assert torch.equal(out.get(key), td.get(key)), key
 
 
+@pytest.mark.slow
 def test_dagger_then_ppo_train_on_the_device(device, tmp_path):
     common = [*TINY, f"device={device.type}", "train.iterations=3"]
     imitation = dagger.train(load_config([*common, "buffer.capacity=12", "buffer.batch_size=2",
@@ -152,6 +153,7 @@ def test_dagger_then_ppo_train_on_the_device(device, tmp_path):
     assert len(resumed["history"]) == 1  # the checkpoint (optimizer, buffer, RNG) loads back onto the device
 
 
+@pytest.mark.slow
 def test_evaluate_on_the_device(device, tmp_path):
     net = DistributedPolicyNet(obs_dim=9, num_bins=9, comm_size=3, hidden=(8,))
     payload = ckpt.policy_payload(task="rendezvous", net=net, env_params={}, config=None)

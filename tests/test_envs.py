@@ -49,6 +49,7 @@ def test_check_env_specs_without_expert_labels(cls):
     assert keys.EXPERT_ACTION not in env.reset().keys(True)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cls", ENVS)
 @pytest.mark.parametrize("wrapper", [SerialEnv, ParallelEnv])
 def test_check_env_specs_inside_batched_envs(cls, wrapper):

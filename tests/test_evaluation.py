@@ -57,6 +57,7 @@ def test_evaluate_is_reproducible_and_seed_dependent():
     assert len(set(starts)) > 1
 
 
+@pytest.mark.slow
 def test_cli_evaluate_writes_csv_json_and_plot(tmp_path, capsys):
     out = tmp_path / "eval"
     code = main(["evaluate", "--task", "rendezvous", "--agents", "5,8", "--trials", "3", "--out", str(out),
@@ -196,6 +197,7 @@ def test_particle_assignment_holds_on_its_own_goal():
     assert rows[0]["hold_rate"] == 100.0 and rows[0]["max_drift"] < 0.5
 
 
+@pytest.mark.slow
 def test_evaluate_on_two_workers_gives_the_serial_rows_bit_for_bit():
     from swarm_rl.modules.policy import DistributedPolicyNet
     from swarm_rl.trainers.loop import LearnedOrNamed

@@ -166,6 +166,7 @@ def test_combined_env_faults_apply_every_transform():
     assert torch.equal(td.get(keys.ADJACENCY), visible & ~torch.eye(K, dtype=torch.bool))  # the reduced radius
 
 
+@pytest.mark.slow
 def test_cli_evaluates_under_faults(tmp_path, capsys):
     args = ["evaluate", "--policies", f"circumcenter,{CHECKPOINT}", "--agents", "6", "--trials", "2",
             "--fault", "message_dropout=0.5", "--fault", "observation_noise=0.02", "--no-progress",

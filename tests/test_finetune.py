@@ -48,6 +48,7 @@ def test_one_ppo_iteration_changes_every_layer(tmp_path):
     assert len(result["history"]) == 1 and result["history"][0]["train/critic_only"] == 0.0
 
 
+@pytest.mark.slow
 def test_finetuning_starts_from_exactly_the_checkpoints_outputs(tmp_path, imitation_policy):
     cfg = _config(tmp_path, f"init={imitation_policy}", "model.hidden=[8]", "comm_size=2")
     env = RendezvousEnv(num_agents=6, batch_size=[2], seed=1)
@@ -72,6 +73,7 @@ def test_critic_warmup_keeps_the_policy_and_the_unroll_reproduces_the_collected_
         assert metrics["train/clip_fraction"] == 0.0
 
 
+@pytest.mark.slow
 def test_finetune_resume_after_kill_matches_an_uninterrupted_run(tmp_path, imitation_policy, train_until_killed):
     iterations = 10
     extra = [f"init={imitation_policy}", f"train.iterations={iterations}", "ppo.kl_coef=0.1", "ppo.critic_warmup=2"]

@@ -297,6 +297,7 @@ def test_the_guard_through_evaluate_unsticks_a_policy_that_always_holds():
     assert plain["convergence_rate"] == 0.0 and guarded["convergence_rate"] == 100.0
 
 
+@pytest.mark.slow
 def test_the_training_final_table_runs_the_guarded_policy(tmp_path, tiny_run):
     from swarm_rl.trainers.config import load_config
     from swarm_rl.trainers.dagger import train

@@ -24,6 +24,7 @@ def local_ray():
     ray.shutdown()
 
 
+@pytest.mark.slow
 def test_ray_workers_train_exactly_as_the_local_workers(tmp_path, local_ray):
     remote = train(load_config([*TINY, "collector.backend=ray", f"collector.ray_address={local_ray}",
                                 f"logger.out_dir={tmp_path / 'ray'}"]), progress=False)

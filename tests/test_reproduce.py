@@ -16,6 +16,8 @@ from swarm_rl.reproduce.comm_analysis import intent_alignment, opposite_observat
 from swarm_rl.reproduce.snapshots import diameter_gap
 from swarm_rl.reproduce.stats import t_interval, wilson_interval
 
+pytestmark = pytest.mark.xdist_group("reproduce_quick_run")  # one worker builds the module's fixtures once
+
 FIGURES = [
     "performance/performance.png", "snapshots/snapshots.png", "snapshots/diameters.png",
     "comm_sweep/comm_sweep.png", "comm_analysis/action_probabilities.png", "comm_analysis/intent.png",
@@ -37,6 +39,7 @@ def _section(out, name):
     return json.loads((out / name / f"{name}.json").read_text())
 
 
+@pytest.mark.slow
 def test_quick_run_writes_every_figure_and_the_report(quick_run):
     for figure in FIGURES:
         assert (quick_run / figure).stat().st_size > 1000, figure
@@ -135,6 +138,7 @@ def test_controller_targets_are_met_only_where_every_cell_passes():
     assert _verdict(_controller_data(), "Size: CR >= 90% at K = 500") == "met"
 
 
+@pytest.mark.slow
 def test_one_section_reruns_alone_and_trains_a_missing_sweep_policy(quick_run, tmp_path):
     out = tmp_path / "run"
     shutil.copytree(quick_run, out)

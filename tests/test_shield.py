@@ -171,6 +171,7 @@ def test_neighbour_lists_give_the_adjacency_answer():
     assert not dense.all()  # some action is refused somewhere: the comparison means something
 
 
+@pytest.mark.slow
 def test_the_shield_runs_on_the_sparse_layout_as_on_the_dense():
     rows = {
         layout: evaluate(task="rendezvous", policies=["shield:averaging"], agents=[25], trials=3, seed=5,
@@ -180,6 +181,7 @@ def test_the_shield_runs_on_the_sparse_layout_as_on_the_dense():
     assert rows["dense"] == rows["sparse"]
 
 
+@pytest.mark.slow
 def test_the_training_final_table_runs_the_shielded_policy(tmp_path, tiny_run):
     from swarm_rl.trainers.config import load_config
     from swarm_rl.trainers.dagger import train

@@ -29,6 +29,8 @@ from swarm_rl.tasks.base import CONFIG_DIR
 from swarm_rl.trainers.config import load_config
 from swarm_rl.trainers.dagger import train
 
+pytestmark = pytest.mark.xdist_group("sweep_runs")  # one worker builds the module's fixtures once
+
 TINY = [
     "env.num_agents=3", "env.num_envs=4", "collector.steps_per_batch=12", "loss.segment_length=3",
     "model.hidden=[16,16]", "eval.interval=0", "eval.final_agents=[3]", "eval.final_trials=2",
@@ -122,6 +124,7 @@ def test_a_bad_sweep_file_is_an_error_naming_it(tmp_path, capsys):
     assert "--address needs --backend ray" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_shipped_comm_size_sweep_is_the_reproduce_sweep_of_the_old_configs(tmp_path):
     runs = expand(load_sweep(COMM_SWEEP), tmp_path)
     assert [r.name for r in runs] == [f"n{n}_seed{s}" for s in comm_sweep.FULL["seeds"] for n in comm_sweep.SIZES]
@@ -148,6 +151,7 @@ def local_sweep(tmp_path_factory):
     return {"config": config, "out": out, "train": tmp / "train"}
 
 
+@pytest.mark.slow
 def test_local_sweep_trains_each_run_as_swarm_rl_train(local_sweep):
     out = local_sweep["out"]
     rows = _summary(out)
@@ -173,6 +177,7 @@ def test_rerun_skips_finished_runs(local_sweep, capsys):
     assert [r["status"] for r in _summary(out)] == ["done", "done"]
 
 
+@pytest.mark.slow
 def test_an_interrupted_run_resumes_from_its_checkpoint_to_the_same_policy(local_sweep, tmp_path):
     out = tmp_path / "out"
     runs = expand(load_sweep(local_sweep["config"]), out)
@@ -192,6 +197,7 @@ def test_a_folder_of_another_config_is_refused(local_sweep, tmp_path, capsys):
     assert "holds a run of another config (train.lr: 0.01 here, 0.003 there)" in err and "n3_seed0" in err
 
 
+@pytest.mark.slow
 def test_a_failing_run_is_reported_and_the_others_finish(local_sweep, tmp_path, capsys):
     out = tmp_path / "out"
     runs = expand(load_sweep(local_sweep["config"]), out)
@@ -205,6 +211,7 @@ def test_a_failing_run_is_reported_and_the_others_finish(local_sweep, tmp_path, 
     assert [(r["status"], r["error"][:11]) for r in _summary(out)] == [("failed", "ValueError:"), ("done", "")]
 
 
+@pytest.mark.slow
 def test_reproduce_trains_a_missing_member_through_the_sweep_as_before(tmp_path):
     settings = Settings(quick=True, progress=False, sweep_dir=tmp_path / "none")
     paths = comm_sweep.members(tmp_path, settings, {"seeds": (1,), "iterations": 2}, sizes=(2,))
@@ -229,6 +236,7 @@ def ray_cluster():
     ray.shutdown()
 
 
+@pytest.mark.slow
 def test_ray_sweep_from_the_command_line_gives_the_local_policies(ray_cluster, local_sweep, tmp_path):
     out = tmp_path / "out"
     subprocess.run([sys.executable, "-m", "swarm_rl.cli", "sweep", str(local_sweep["config"]), "--out", str(out),
@@ -239,6 +247,7 @@ def test_ray_sweep_from_the_command_line_gives_the_local_policies(ray_cluster, l
         _assert_same_weights(_weights(out / name / "policy.pt"), _weights(local_sweep["out"] / name / "policy.pt"))
 
 
+@pytest.mark.slow
 def test_a_killed_ray_worker_is_retried_and_resumes(ray_cluster, tmp_path):
     iterations = 30
     config = _tiny_sweep(tmp_path, "logger.checkpoint_interval=1", f"train.iterations={iterations}",

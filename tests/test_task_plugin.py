@@ -78,6 +78,7 @@ def test_a_registered_task_is_listed_and_built_by_name(homing, capsys):
     assert capsys.readouterr().out.split() == task_names()
 
 
+@pytest.mark.slow
 def test_the_fourth_task_trains_with_dagger_and_evaluates(homing, tmp_path):
     cfg = load_config(["task=homing", "env.num_agents=4", "env.num_envs=3", "collector.steps_per_batch=12",
                        "loss.segment_length=3", "model.hidden=[16]", "comm_size=2", "train.iterations=3",

@@ -37,6 +37,7 @@ def test_an_unknown_task_is_a_one_line_error_listing_the_tasks(capsys):
         get_task("flocking")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("task", task_names())
 def test_every_command_runs_on_every_task(task, tmp_path, capsys):
     run = tmp_path / "run"

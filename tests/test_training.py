@@ -29,6 +29,7 @@ def _assert_same_parameters(a, b):
         assert torch.equal(x, y)
 
 
+@pytest.mark.slow
 def test_tiny_training_run_drives_the_loss_down(tmp_path):
     result = train(_config(tmp_path, "train.iterations=40", "train.lr=1e-2"), progress=False)
     losses = [m["train/loss"] for m in result["history"]]
@@ -46,6 +47,7 @@ def test_aggregation_buffer_and_beta_mixture_run(tmp_path):
     assert history[0]["collect/executed_expert_agreement"] == 1.0  # beta = 1: the expert drives
 
 
+@pytest.mark.slow
 def test_checkpoint_round_trip_and_mismatch_errors(tmp_path):
     net = train(_config(tmp_path, "train.iterations=2"), progress=False)["net"]
     env = RendezvousEnv(num_agents=6, batch_size=[2], seed=0)
@@ -68,6 +70,7 @@ def test_checkpoint_round_trip_and_mismatch_errors(tmp_path):
         load_learned_policy(tmp_path / "other.pt", env)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("buffer", [[], ["buffer.capacity=20"]], ids=["filling-buffer", "wrapping-buffer"])
 def test_resume_after_kill_matches_an_uninterrupted_run(tmp_path, train_until_killed, buffer):
     iterations = 14
@@ -83,6 +86,7 @@ def test_resume_after_kill_matches_an_uninterrupted_run(tmp_path, train_until_ki
     _assert_same_parameters(straight, resumed["net"])
 
 
+@pytest.mark.slow
 def test_resume_refuses_another_message_size(tmp_path):
     train(_config(tmp_path, "train.iterations=1"), progress=False)
     with pytest.raises(ValueError, match="comm_size"):
@@ -104,6 +108,7 @@ def test_patch_starts_are_rendezvous_only():
         load_config(["task=particle_assignment", "env.patch_of=50"])
 
 
+@pytest.mark.slow
 def test_patch_starts_change_training_but_not_the_evaluation_states(tmp_path):
     disc = train(_config(tmp_path / "disc", "train.iterations=2", "env.patch_of=0"), progress=False)
     patch = train(_config(tmp_path / "patch", "train.iterations=2", "env.patch_of=30"), progress=False)
@@ -129,6 +134,7 @@ def test_bad_start_config_names_the_field_and_the_rule(overrides, rule):
     assert rule in str(error.value)
 
 
+@pytest.mark.slow
 def test_training_config_with_a_ring_start_builds_the_env_with_that_family(tmp_path, monkeypatch):
     built, make_env = [], run_module.make_env
 
@@ -149,6 +155,7 @@ def test_yaml_floats_in_exponent_form_are_floats():
     assert isinstance(load_config([]).train.lr, float)
 
 
+@pytest.mark.slow
 def test_evaluate_accepts_a_checkpoint_path(tmp_path, capsys):
     train(_config(tmp_path / "run", "train.iterations=1"), progress=False)
     code = cli(["evaluate", "--agents", "3", "--trials", "2", "--no-progress", "--out", str(tmp_path / "ev"),
@@ -157,6 +164,7 @@ def test_evaluate_accepts_a_checkpoint_path(tmp_path, capsys):
     assert "policy.pt | 3 | 2 |" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_render_accepts_a_checkpoint_path(tmp_path):
     train(_config(tmp_path / "run", "train.iterations=1"), progress=False)
     gif = tmp_path / "learned.gif"
@@ -165,6 +173,7 @@ def test_render_accepts_a_checkpoint_path(tmp_path):
     assert gif.is_file() and gif.with_suffix(".png").is_file()
 
 
+@pytest.mark.slow
 def test_evaluation_during_training_does_not_change_the_run(tmp_path):
     quiet = train(_config(tmp_path / "a", "train.iterations=4"), progress=False)["net"]
     watched = train(_config(tmp_path / "b", "train.iterations=4", "eval.interval=1", "eval.agents=[3,4]",
@@ -173,6 +182,7 @@ def test_evaluation_during_training_does_not_change_the_run(tmp_path):
     _assert_same_parameters(quiet, watched["net"])
 
 
+@pytest.mark.slow
 def test_resume_refuses_another_network(tmp_path):
     train(_config(tmp_path, "train.iterations=1"), progress=False)
     with pytest.raises(ValueError, match="hidden"):

@@ -63,6 +63,7 @@ def test_composed_transforms_pass_check_env_specs():
     assert td[keys.FAILED].shape == (B, 5, K)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("wrapper", [SerialEnv, ParallelEnv])
 def test_transforms_work_inside_batched_envs(wrapper):
     env = wrapper(2, [functools.partial(_worker, 0), functools.partial(_worker, 1)])

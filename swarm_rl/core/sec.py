@@ -37,10 +37,6 @@ def _combinations(m: int) -> tuple[torch.Tensor, torch.Tensor]:
 _CANDIDATES = {m: _combinations(m) for m in (3, 4)}
 
 
-def _squared_distance(points: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
-    return squared_norm(points - centre.unsqueeze(-2))
-
-
 def _inside(d2: torch.Tensor, r2: torch.Tensor, atol: torch.Tensor) -> torch.Tensor:
     """The one containment test used everywhere, so the iteration cannot cycle."""
     return d2 <= r2 * (1 + _RTOL) + atol
@@ -121,14 +117,19 @@ def smallest_enclosing_circle(
     rows = torch.arange(x.shape[0], device=x.device)
     with torch.no_grad():
         xd = x.detach()
+        px, py = xd[..., 0].contiguous(), xd[..., 1].contiguous()  # [S, N] each: fast distances
+
+        def squared_distances(centre):  # [S, 2] -> [S, N]
+            return (px - centre[:, :1]).square() + (py - centre[:, 1:]).square()
+
         first = present.long().argmax(-1)
-        d2 = torch.where(present, _squared_distance(xd, xd[rows, first]), -torch.inf)
+        d2 = torch.where(present, squared_distances(xd[rows, first]), -torch.inf)
         second = d2.argmax(-1)
         atol = _ATOL * d2.amax(-1) + 1e-300  # relative to the set's squared extent
         support = torch.stack([first, second, second], dim=-1)  # [S, 3]
         centre, r2 = _diameter_circles(xd[rows, first], xd[rows, second])
         for _ in range(max_iterations or 50 + 4 * n):
-            d2 = torch.where(present, _squared_distance(xd, centre), -torch.inf)
+            d2 = torch.where(present, squared_distances(centre), -torch.inf)
             far = d2.argmax(-1)
             outside = ~_inside(d2[rows, far], r2, atol)
             if not outside.any():

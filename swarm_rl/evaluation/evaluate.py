@@ -15,7 +15,7 @@ from tqdm.auto import tqdm
 from swarm_rl.tasks import make_env
 from swarm_rl.evaluation.episodes import run_episodes
 from swarm_rl.evaluation.hold import Hold, hold_outcome, summarize_hold
-from swarm_rl.parallel import ordered_map
+from swarm_rl.parallel import ordered_map, worker_count
 
 COLUMNS = (
     "task", "policy", "num_agents", "trials", "successes", "convergence_rate",
@@ -62,7 +62,7 @@ def evaluate(
     hold_steps: int = 0,
     drift_limit: float | None = None,
     device: torch.device | str = "cpu",
-    workers: int = 1,
+    workers: int | str = 1,
     progress: bool = True,
 ) -> list[dict]:
     """One row per (policy, K): every policy starts from the same ``trials`` initial
@@ -91,7 +91,8 @@ def evaluate(
             (default ``0.5 * d_lim``).
         device: torch device of the environments and of the policies built for them (a
             checkpoint's network is moved to it); the results come back on the CPU.
-        workers: cells run side by side on this many processes (:mod:`swarm_rl.parallel`,
+        workers: cells run side by side on this many processes (:mod:`swarm_rl.parallel`;
+            ``"auto"``: every core, or this process alone for a small evaluation,
             each with this process's torch thread count), the largest ``K`` first; every
             cell builds its own env and policy from the same seeds, so the rows are those of
             the serial run (``workers=1``), bit for bit. ``make_policy`` and ``faults`` must
@@ -104,6 +105,7 @@ def evaluate(
         raise ValueError(f"trials must be an integer >= 1, got {trials!r}")
     agents = list(agents)
     cells = [(k, name) for k in agents for name in policies]
+    workers = worker_count(workers, work=sum(k for k, _ in cells) * trials)  # agent-episodes
     env_kwargs = {**(env_kwargs or {}), "device": device}
     run = partial(_cell, task=task, trials=trials, seed=seed, env_kwargs=env_kwargs, make_policy=make_policy,
                   deterministic=deterministic, faults=faults, hold_steps=hold_steps, drift_limit=drift_limit)

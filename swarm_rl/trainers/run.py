@@ -32,7 +32,6 @@ from tqdm.auto import tqdm
 from swarm_rl.evaluation import evaluate, format_table, write_results
 from swarm_rl.evaluation.policies import GUARD_PREFIX, SHIELD_PREFIX
 from swarm_rl.io import checkpoint as ckpt
-from swarm_rl.parallel import worker_count
 from swarm_rl.tasks import make_env
 from swarm_rl.trainers.collect import make_collection, resolve_workers
 from swarm_rl.trainers.config import training_params, training_starts
@@ -110,7 +109,7 @@ class Run:
                        rng=ckpt.rng_state(self.env), workers=self.workers)
         ckpt.save_atomic(payload, self.checkpoint_path)
 
-    def evaluate(self, agents: list[int], trials: int, policies: list[str], workers: int = 1) -> list[dict]:
+    def evaluate(self, agents: list[int], trials: int, policies: list[str], workers: int | str = 1) -> list[dict]:
         """Rows of ``policies`` (the trained network is ``"learned"``) on the run's evaluation
         states (``eval.seed``), ``workers`` processes side by side (the rows do not depend on it)."""
         cfg = self.cfg
@@ -151,7 +150,7 @@ class Run:
         to pay for starting workers), its files and ``policy.pt``."""
         collection.shutdown()
         cfg = self.cfg
-        workers = worker_count(cfg.eval.workers)
+        workers = cfg.eval.workers  # "auto": every core unless the table is small
         wrappers = (SHIELD_PREFIX if cfg.eval.shield else "") + (GUARD_PREFIX if cfg.eval.guard else "")
         deployed = f"{wrappers}learned"  # as a robot runs it
         policies = [*cfg.eval.baselines, "learned", *([deployed] if wrappers else [])]
