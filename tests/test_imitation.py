@@ -70,7 +70,8 @@ def test_a_hold_weight_below_one_moves_probability_away_from_hold():
 
 @pytest.mark.parametrize("value", ["0", "-1", "inf"])
 def test_a_hold_weight_that_is_not_a_positive_number_is_a_one_line_error(value, tmp_path, capsys):
-    tiny = ["env.num_agents=3", "env.num_envs=2", "collector.steps_per_batch=6", "model.hidden=[8]",
+    tiny = ["env.num_agents=3", "env.num_envs=2",
+            "collector.prefetch=false", "collector.steps_per_batch=6", "model.hidden=[8]",
             "train.iterations=1", "eval.interval=0", "eval.final_trials=1", f"logger.out_dir={tmp_path}"]
     assert cli(["train", *tiny, f"loss.hold_weight={value}"]) == 2
     err = capsys.readouterr().err

@@ -9,7 +9,8 @@ from swarm_rl.trainers.dagger import train
 ray = pytest.importorskip("ray")
 
 TINY = [
-    "env.num_agents=3", "env.num_envs=4", "collector.steps_per_batch=6", "loss.segment_length=3",
+    "env.num_agents=3", "env.num_envs=4",
+    "collector.prefetch=false", "collector.steps_per_batch=6", "loss.segment_length=3",
     "model.hidden=[16,16]", "comm_size=4", "eval.interval=0", "eval.final_agents=[3]", "eval.final_trials=2",
     "eval.baselines=[]", "logger.backend=none", "collector.workers=2", "train.iterations=3",
     "collector.beta=1.0", "collector.beta_decay=0.5",

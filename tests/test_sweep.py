@@ -32,7 +32,8 @@ from swarm_rl.trainers.dagger import train
 pytestmark = pytest.mark.xdist_group("sweep_runs")  # one worker builds the module's fixtures once
 
 TINY = [
-    "env.num_agents=3", "env.num_envs=4", "collector.steps_per_batch=12", "loss.segment_length=3",
+    "env.num_agents=3", "env.num_envs=4",
+    "collector.prefetch=false", "collector.steps_per_batch=12", "loss.segment_length=3",
     "model.hidden=[16,16]", "eval.interval=0", "eval.final_agents=[3]", "eval.final_trials=2",
     "eval.baselines=[]", "logger.backend=none", "buffer.capacity=20", "buffer.batch_size=4",
 ]

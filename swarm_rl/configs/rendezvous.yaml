@@ -1,29 +1,24 @@
-# Imitation (DAgger) of the SEC expert on rendezvous; paper section 6.1 sizes, except that
-# the inflow is the concatenation of the per-bin means (aggregate: concat), which measured
-# better than the paper's sum at K = 50 and 100 (README); aggregate: sum is the paper's.
-# DAgger aggregation (buffer) also measured better than learning from the latest batch only.
-# Training still runs K = 10 swarms, but each starts as a random connected patch of a
-# 100-agent swarm (env.patch_of: 100, same density) instead of a 10-agent disc: the
-# policy then meets, at K = 10, the shapes that parts of a large swarm have, which measured
-# 96-98% at K = 100 against 38-78% for disc starts (README). patch_of: 0 gives the disc;
-# evaluation always starts from the disc.
-# Training episodes go on until the swarm has stayed met 20 more steps (env.goal_hold: 20),
-# so that the policy also imitates the expert on a met swarm: trained to stop at the goal
-# (goal_hold: 0), every policy met and then drove away together (hold 0% at K = 10-100,
-# drift 9-23 d_lim over 300 steps); with goal_hold: 20, hold 100% with drift <= 0.12 and the
-# same t_RV (README, "Controller checks").
-# The final table also evaluates the policy behind the connectivity shield and the task's
-# guard (eval.shield, eval.guard: shield:guard:learned, swarm_rl/experts/shield.py, guard.py),
-# the way to run it on robots: alone it splits elongated, ring and large swarms, behind the
-# shield none; the guard moves the agents that hold while they see a neighbour beyond eps
-# (docs/guide.md, "The connectivity shield", "The guard"). Training is unchanged.
-# Every field is documented in swarm_rl/trainers/config.py.
+# Imitation (DAgger) of the SEC expert on rendezvous, with the paper's network sizes.
+# - model.aggregate: concat feeds the per-bin means of the inflow (P x n values) instead of
+#   their sum (the paper's; aggregate: sum).
+# - env.patch_of: 100 starts each K = 10 training swarm as a random connected patch of a
+#   100-agent swarm at the same density, so the policy meets the shapes that parts of a
+#   large swarm have (0 gives the paper's disc; evaluation always starts from the disc).
+# - env.goal_hold: 20 runs a training episode until the swarm has stayed met 20 more steps,
+#   so the policy also imitates the expert on a met swarm and learns to stay there.
+# - 50 swarms a step (env.num_envs) in fewer, larger batches: a step of 50 swarms costs
+#   little more than one of 10, and collector.prefetch lets a worker process collect the
+#   next batch while the trainer updates on this one.
+# - The final table also runs the policy behind the connectivity shield and the guard
+#   (eval.shield, eval.guard: the row shield:guard:learned); training is unchanged.
+# docs/benchmarks.md (Training) has what the batch sizes measured; every field is documented
+# in swarm_rl/trainers/config.py.
 task: rendezvous
 seed: 0
 comm_size: 25
 env:
   num_agents: 10
-  num_envs: 10
+  num_envs: 50
   patch_of: 100
   goal_hold: 20
 model:
@@ -34,17 +29,18 @@ loss:
   segment_length: 6
 buffer:
   capacity: 8000
-  batch_size: 32
+  batch_size: 64
 collector:
   steps_per_batch: 48
   beta: 0.0
+  prefetch: true
 train:
-  iterations: 1500
+  iterations: 300
   lr: 3.0e-3
 eval:
-  interval: 250
+  interval: 50
   agents: [10]
   final_agents: [10, 20, 50, 100]
   baselines: [centralized, circumcenter]
-  shield: true  # the final table also runs shield:guard:learned (no visibility link of the start breaks)
-  guard: true  # ... and no agent holds while it sees a neighbour beyond eps (but one at their centre)
+  shield: true
+  guard: true

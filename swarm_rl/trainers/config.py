@@ -22,6 +22,7 @@ from swarm_rl.tasks import get_task, task_names
 from swarm_rl.trainers.collect import EXPLORATIONS
 
 STAGES = ("imitation", "finetune")
+LR_SCHEDULES = ("constant", "cosine")
 
 
 @dataclass
@@ -119,6 +120,9 @@ class PPOSection:  # stage=finetune only
 class TrainSection:
     iterations: int = 400  # collector batches
     lr: float = 3e-3  # Adam learning rate
+    # DAgger: "constant" (lr throughout) or "cosine" (from lr at the first batch down to 0
+    # after the last, torch's CosineAnnealingLR stepped once a batch)
+    lr_schedule: str = "constant"
     grad_clip: float = 1.0  # max gradient norm
     threads: int = 1  # torch threads
 
@@ -213,6 +217,8 @@ def _check(cfg: DictConfig) -> None:
     need(cfg.collector.backend in ("local", "ray"), "collector.backend", "must be 'local' or 'ray'")
     need(cfg.collector.backend == "local" or cfg.env.num_envs % (1 if workers == "auto" else workers) == 0,
          "collector.workers", f"must divide env.num_envs ({cfg.env.num_envs}) with collector.backend=ray")
+    need(not (cfg.collector.prefetch and cfg.collector.backend == "ray"), "collector.prefetch",
+         "prefetching runs local worker processes: set collector.prefetch=false with collector.backend=ray")
     need(cfg.buffer.capacity >= 0, "buffer.capacity", "must be >= 0")
     need(cfg.buffer.batch_size >= 1, "buffer.batch_size", "must be >= 1")
     need(cfg.buffer.updates >= 0, "buffer.updates", "must be >= 0 (0: one update per loss.segment_length steps)")
@@ -229,6 +235,7 @@ def _check(cfg: DictConfig) -> None:
     need(cfg.ppo.critic_warmup >= 0, "ppo.critic_warmup", "must be >= 0")
     need(cfg.train.iterations >= 1, "train.iterations", "must be >= 1")
     need(cfg.train.lr > 0, "train.lr", "must be > 0")
+    need(cfg.train.lr_schedule in LR_SCHEDULES, "train.lr_schedule", f"must be one of {LR_SCHEDULES}")
     need(cfg.train.grad_clip > 0, "train.grad_clip", "must be > 0")
     need(cfg.train.threads >= 1, "train.threads", "must be >= 1")
     need(cfg.eval.interval >= 0, "eval.interval", "must be >= 0")

@@ -57,6 +57,9 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
                                 prefetch=prefetch)
     loss_fn = ImitationLoss(net, hold_weight=cfg.loss.hold_weight)
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.train.lr)
+    scheduler = None
+    if cfg.train.lr_schedule == "cosine":
+        scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=cfg.train.iterations)
     buffer = None
     if cfg.buffer.capacity:
         buffer = PackedReplayBuffer(capacity=cfg.buffer.capacity, batch_size=cfg.buffer.batch_size,
@@ -71,11 +74,17 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
             raise ValueError(f"config field collector.prefetch: the checkpoint was collected with "
                              f"collector.prefetch={not prefetch}; resume with that value to continue it exactly")
         in_flight = run.state.get("collector_policy")  # None after the run's last batch
+        if scheduler is not None:
+            if run.state.get("scheduler") is None:
+                raise ValueError("config field train.lr_schedule: the checkpoint was trained with a constant "
+                                 "learning rate; resume with train.lr_schedule=constant")
+            scheduler.load_state_dict(run.state["scheduler"])
     total = cfg.train.iterations
 
     def save(iteration: int, metrics: dict) -> None:
         run.save(iteration, metrics, net, optimizer, beta=mixture.beta,
                  buffer=buffer.state_dict() if buffer is not None else None,
+                 scheduler=scheduler.state_dict() if scheduler is not None else None,
                  prefetch=prefetch, collector_policy=collection.sent_weights() if prefetch and iteration < total else None)
 
     # ----- training loop -----------------------------------------------------------
@@ -116,6 +125,9 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
             "time/update_s": time.perf_counter() - t1,
         }
         mixture.beta *= cfg.collector.beta_decay
+        if scheduler is not None:
+            metrics["train/lr"] = scheduler.get_last_lr()[0]
+            scheduler.step()
         run.end_of_batch(iteration + 1, metrics, save=save)
         run.bar.set_postfix(loss=f"{metrics['train/loss']:.3f}", agree=f"{metrics['train/agreement']:.2f}",
                             **eval_postfix(metrics))
