@@ -1,20 +1,24 @@
-"""Cores: wall time of two swarm-rl commands with 1 and with W workers, back to back.
+"""Cores: what a second core buys the two commands that use it, back to back.
 
-    python benchmarks/cores.py                      # both commands, W = 2
-    python benchmarks/cores.py --workers 4 --only train
+    python benchmarks/cores.py                      # both commands
+    python benchmarks/cores.py --only train --batches 100
 
-``evaluate``: the README's table of the learned rendezvous policies (docs/guide.md, paper
-metric tables) with ``--workers 1`` and ``--workers W``; ``train``: a short default
-training (``train.iterations=100 eval.final_agents=[10]``) with ``collector.workers=1``
-and ``collector.workers=W``. Each command runs in its own process from this checkout; the
-table gives wall and CPU seconds (the children's user + system time), their ratio to the
-one-worker run and the load average before each run (the machine's other work counts).
-Target of issue 14 (not a test): ratio <= 0.60 for both on 2 cores.
+``train``: the default training for ``--batches`` batches, three ways: one process
+(``collector.prefetch=false``, the in-process collector), the default (``prefetch`` with
+one collection worker: collection and update at once on two cores) and ``prefetch`` with
+two collection workers. Its throughput is batches per second of training (the run's own
+``time/collect_s + time/update_s``, without the start and the final table), and the ratio
+is each setup's throughput over the one-process run's. ``evaluate``: the README's table
+of the learned rendezvous policies with ``--workers 1`` and ``--workers W`` (wall ratio).
+Each command runs in its own process from this checkout; the table also gives the CPU
+seconds (the children's user + system time) and the load average before each run (the
+machine's other work counts).
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import os
 import resource
 import subprocess
@@ -26,15 +30,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 POLICIES = ("centralized,circumcenter,checkpoints/rendezvous_n25.pt,checkpoints/rendezvous_n25_nohold.pt,"
             "checkpoints/rendezvous_n25_disc.pt,checkpoints/rendezvous_n0.pt")
-
-
-def command(name: str, workers: int, out: Path) -> list[str]:
-    cli = [sys.executable, "-m", "swarm_rl.cli"]
-    if name == "evaluate":
-        return [*cli, "evaluate", "--task", "rendezvous", "--policies", POLICIES, "--agents", "10,20,50,100",
-                "--trials", "25", "--seed", "1000", "--out", str(out), "--workers", str(workers), "--no-progress"]
-    return [*cli, "train", "train.iterations=100", "eval.final_agents=[10]", f"collector.workers={workers}",
-            f"logger.out_dir={out}", "--no-progress"]
+TRAIN_SETUPS = {  # label -> overrides
+    "one process": ["collector.prefetch=false", "collector.workers=1"],
+    "prefetch, 1 worker (default)": ["collector.prefetch=true", "collector.workers=1"],
+    "prefetch, 2 workers": ["collector.prefetch=true", "collector.workers=2"],
+}
 
 
 def timed(argv: list[str]) -> tuple[float, float]:
@@ -47,21 +47,54 @@ def timed(argv: list[str]) -> tuple[float, float]:
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
+def training_seconds(out: Path) -> float:
+    """Collect + update seconds of every batch of a run (its CSV logs)."""
+    total = 0.0
+    for name in ("collect_s", "update_s"):
+        with open(out / "train" / "scalars" / "time" / f"{name}.csv") as f:
+            total += sum(float(row[1]) for row in csv.reader(f))
+    return total
+
+
+def train(batches: int, tmp: Path) -> None:
+    cli = [sys.executable, "-m", "swarm_rl.cli", "train", "--no-progress", f"train.iterations={batches}",
+           "eval.final_agents=[10]", "eval.baselines=[]", "eval.interval=0"]
+    print("| train setup | batches | wall s | CPU s | batches / s | throughput ratio | load before |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    base = None
+    for i, (label, overrides) in enumerate(TRAIN_SETUPS.items()):
+        out = tmp / f"train{i}"
+        load = os.getloadavg()[0]
+        wall, cpu = timed([*cli, *overrides, f"logger.out_dir={out}"])
+        rate = batches / training_seconds(out)
+        base = base or rate
+        print(f"| {label} | {batches} | {wall:.1f} | {cpu:.1f} | {rate:.2f} | {rate / base:.2f} | {load:.1f} |",
+              flush=True)
+
+
+def evaluate(workers: int, tmp: Path) -> None:
+    cli = [sys.executable, "-m", "swarm_rl.cli", "evaluate", "--task", "rendezvous", "--policies", POLICIES,
+           "--agents", "10,20,50,100", "--trials", "25", "--seed", "1000", "--no-progress"]
+    print("| command | workers | wall s | CPU s | wall ratio | load before |\n|---|---:|---:|---:|---:|---:|")
+    base = None
+    for w in (1, workers):
+        load = os.getloadavg()[0]
+        wall, cpu = timed([*cli, "--workers", str(w), "--out", str(tmp / f"evaluate_w{w}")])
+        base = base or wall
+        print(f"| evaluate | {w} | {wall:.1f} | {cpu:.1f} | {wall / base:.2f} | {load:.1f} |", flush=True)
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--workers", type=int, default=2)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--workers", type=int, default=2, help="evaluate's second worker count (default 2)")
+    parser.add_argument("--batches", type=int, default=60, help="training batches per setup (default 60)")
     parser.add_argument("--only", choices=["evaluate", "train"])
     args = parser.parse_args()
-    print("| command | workers | wall s | CPU s | wall ratio | load before |")
-    print("|---|---:|---:|---:|---:|---:|")
     with tempfile.TemporaryDirectory(prefix="swarm-rl-cores-") as tmp:
-        for name in [args.only] if args.only else ["evaluate", "train"]:
-            base = None
-            for workers in (1, args.workers):
-                load = os.getloadavg()[0]
-                wall, cpu = timed(command(name, workers, Path(tmp) / f"{name}_w{workers}"))
-                base = base or wall
-                print(f"| {name} | {workers} | {wall:.1f} | {cpu:.1f} | {wall / base:.2f} | {load:.1f} |", flush=True)
+        if args.only in (None, "train"):
+            train(args.batches, Path(tmp))
+        if args.only in (None, "evaluate"):
+            evaluate(args.workers, Path(tmp))
 
 
 if __name__ == "__main__":

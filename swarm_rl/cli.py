@@ -75,6 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--resume", action="store_true",
                     help="continue the run in logger.out_dir from its last checkpoint")
     tr.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    tr.add_argument("--schema", action="store_true",
+                    help="print every config field with the value this run would get and its meaning, and exit")
 
     sw = sub.add_parser("sweep", help="train every run of a sweep config (e.g. seeds x message sizes x tasks) "
                         "in processes on this machine or as Ray tasks on a cluster; a rerun skips finished "
@@ -177,7 +179,13 @@ def _train(args) -> None:
     from swarm_rl.trainers import train
     from swarm_rl.trainers.config import load_config
 
-    train(load_config(args.overrides), resume=args.resume, progress=not args.no_progress)
+    cfg = load_config(args.overrides)
+    if args.schema:
+        from swarm_rl.trainers.schema import format_schema
+
+        print(format_schema(cfg))
+        return
+    train(cfg, resume=args.resume, progress=not args.no_progress)
 
 
 def _sweep(args) -> None:
@@ -250,13 +258,12 @@ def _export(args) -> None:
 
 
 def _reproduce(args) -> None:
-    from swarm_rl.parallel import worker_count
     from swarm_rl.reproduce import Settings, reproduce
 
     if args.jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
     settings = Settings(quick=args.quick, progress=not args.no_progress, seed=args.seed, jobs=args.jobs,
-                        workers=worker_count(args.workers),
+                        workers=args.workers,
                         command="swarm-rl " + " ".join(sys.argv[1:] if args.argv is None else args.argv))
     if args.sweep_dir is not None:
         settings.sweep_dir = args.sweep_dir

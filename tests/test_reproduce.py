@@ -100,7 +100,7 @@ def test_controller_section_runs_the_deployed_policies_and_states_each_target(qu
     assert set(data["starts"]) == set(controller.QUICK_STARTS)
     _check_rows(data["assignment"], controller.PA_POLICIES, controller.PA_TRIALS[1])
     report = (quick_run / "report.md").read_text()
-    assert "| target (issue 12) | measured | verdict |" in report
+    assert "| target | measured | verdict |" in report
     assert all(f"| {t['target']} | {t['figure']} | **{t['verdict']}** |" in report for t in controller.targets(data))
 
 

@@ -189,3 +189,45 @@ def test_resume_refuses_another_network(tmp_path):
         train(_config(tmp_path, "train.iterations=2", "model.hidden=[8]"), resume=True, progress=False)
     with pytest.raises(ValueError, match="does not exist"):
         train(_config(tmp_path / "nowhere", "train.iterations=2"), resume=True, progress=False)
+
+
+@pytest.mark.parametrize(("override", "listed"), [
+    ("train.zzbogus=1", "valid keys of train: iterations, lr, lr_schedule, grad_clip, threads"),
+    ("zzbogus=1", "valid keys of the config: task, stage, init, seed, device, comm_size, env, model"),
+    ("collector.prefetching=true", "valid keys of collector: steps_per_batch, beta, beta_decay, exploration"),
+])
+def test_an_unknown_config_key_lists_the_valid_keys_of_its_section(override, listed):
+    with pytest.raises(ValueError, match=f"invalid config field {override.split('=')[0]}") as error:
+        load_config([override])
+    assert listed in str(error.value) and "\n" not in str(error.value)
+
+
+def test_a_misspelt_value_names_no_key_list():
+    with pytest.raises(ValueError, match="config field train.lr") as error:
+        load_config(["train.lr=abc"])
+    assert "valid keys" not in str(error.value)
+
+
+def test_the_schema_gives_every_config_field_its_value_and_meaning(capsys):
+    from omegaconf import OmegaConf
+
+    from swarm_rl.trainers.schema import schema_rows
+
+    cfg = load_config(["task=particle_assignment", "train.lr=0.01"])
+    rows = {key: (value, meaning) for key, value, meaning in schema_rows(cfg)}
+    leaves = {k for k in _leaf_keys(OmegaConf.to_container(cfg))}
+    assert set(rows) == leaves  # every field, nothing else
+    assert [key for key, (_, meaning) in rows.items() if not meaning] == []  # each documented in config.py
+    assert rows["train.lr"][0] == "0.01" and rows["task"][0] == "'particle_assignment'"
+    assert "segments per update" in rows["buffer.batch_size"][1]
+    cli(["train", "--schema", "collector.prefetch=false"])
+    out = capsys.readouterr().out
+    assert "collector.prefetch          False" in out and "buffer.updates" in out
+
+
+def _leaf_keys(tree, prefix=""):
+    for key, value in tree.items():
+        if isinstance(value, dict) and key != "params":
+            yield from _leaf_keys(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}"

@@ -13,14 +13,14 @@ model:
 loss:
   segment_length: 3
   # "hold" labels weigh half: where the policy cannot tell whether to hold or to move (the
-  # expert's way out of a deadlock), it moves; K = 20 89% -> 97%, K = 50 20% -> 76%
+  # expert's way out of a deadlock), it moves
   hold_weight: 0.5
 collector:
   steps_per_batch: 48
   beta: 0.0
   # collect with the learner's most likely action (what evaluate and a robot run), so the
-  # states where it stops short of covering every target are labelled; with DAgger
-  # aggregation (buffer) these two lifted K = 20 from 73% to 89% (docs/guide.md, issue 12)
+  # states where it stops short of covering every target are labelled (with the DAgger
+  # aggregation of the buffer; docs/guide.md has what each measured)
   exploration: deterministic
 buffer:
   capacity: 8000

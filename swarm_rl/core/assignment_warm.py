@@ -12,15 +12,14 @@ exactly:
    exists and ``t`` drops to its largest pair; one missing proves ``t = tau*`` (with a
    perfect matching below ``t``, the free agent would have an augmenting path). The
    search is written out here because scipy's matchings cannot start from a given one:
-   ``maximum_bipartite_matching`` rebuilds from scratch (12 s on the dense threshold graph
-   at K = 1000, measured), where the repair reads only the agents its paths reach.
+   ``maximum_bipartite_matching`` rebuilds from scratch, where the repair reads only the
+   agents its paths reach.
 2. The least total cost among pairs ``<= tau*``: scipy's ``linear_sum_assignment`` on the
    costs reduced by the previous prices (``cost[i, j] - price[j]``, then minus each row's
    minimum). Subtracting a constant from a row or a column changes every assignment's
    total by the same amount, so the optimum is the same one; with near-right prices most
    reduced costs of the optimal pairs are about zero and the shortest augmenting paths are
-   short (measured on a loaded 2-vCPU machine: 0.2-0.4 against 1.3 ms at K = 100,
-   0.06-0.3 s against 2-3 s at K = 1000).
+   short (docs/benchmarks.md, labelled particle assignment).
    The prices are then refreshed by ``PRICE_SWEEPS`` Bellman-Ford sweeps of the dual
    (``price[j] = min_i cost[i, j] - (cost[i, a[i]] - price[a[i]])``), batched over swarms
    (``COLD_PRICE_SWEEPS`` after a cold solve).

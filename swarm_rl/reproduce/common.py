@@ -28,7 +28,8 @@ class Settings:
         jobs: processes that train the sweep's missing policies at once.
         checkpoints: label -> shipped policy file.
         command: the command line that produced the run (recorded in the section files).
-        workers: processes each evaluation runs its cells on (results identical to 1).
+        workers: processes each evaluation runs its cells on (results identical to 1;
+            ``"auto"``: every core, one for a small evaluation).
         task: a registered task for the generic task section (:mod:`~swarm_rl.reproduce.task_table`).
         policies: label -> policy file of that section's learned policies.
     """
@@ -46,7 +47,7 @@ class Settings:
         **{f"learned_gn_n{n}": CHECKPOINTS / f"guided_navigation_n{n}.pt" for n in (0, 2, 25)},
     })
     command: str = ""
-    workers: int = 1
+    workers: int | str = 1
     task: str | None = None
     policies: dict = field(default_factory=dict)
 
@@ -64,7 +65,7 @@ class LabelledPolicies:
 
 def evaluate_labelled(*, task: str, policies: dict[str, str | Path], trials_per_k: dict[int, int],
                       seed: int, progress: bool, deterministic: bool = True, hold_steps: int = 0,
-                      workers: int = 1, env_kwargs: dict | None = None) -> list[dict]:
+                      workers: int | str = 1, env_kwargs: dict | None = None) -> list[dict]:
     """``evaluate`` at each K with its own trial count (every policy on the same initial
     states of that K), each row with its 95% intervals (:func:`with_intervals`);
     ``hold_steps``: the hold window after the goal, ``workers``: processes, ``env_kwargs``:

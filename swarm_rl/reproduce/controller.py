@@ -1,6 +1,6 @@
 """Beyond the paper: the shipped policies as a robot would run them, behind the connectivity
 shield and the task's guard (``shield:guard:NAME`` for rendezvous, ``guard:NAME`` for
-particle assignment), against the controller targets of issue 12: the swarm stays met, every
+particle assignment), against the controller targets: the swarm stays met, every
 start family converges, large swarms converge, particle assignment converges at K = 50.
 Every verdict is computed from the tables of this run (:func:`targets`)."""
 
@@ -38,7 +38,7 @@ HOLD_TRIALS = ({10: 25, 20: 25, 50: 25, 100: 25}, {10: 2})
 HOLD_STEPS = (300, 5)
 SIZE_TRIALS = ({200: 25, 500: 25}, {20: 2})
 PA_TRIALS = ({5: 100, 10: 100, 15: 100, 20: 100, 50: 100}, {5: 2, 10: 2})
-# issue 12's thresholds
+# the controller targets
 HOLD_MIN, STARTS_MIN, STARTS_RATIO, P95_RATIO = 95, 95, 1.3, 1.5
 SIZE_MIN = {200: 95, 500: 90}
 PA_SMALL_MIN, PA_SMALL_RATIO, PA_LARGE_K, PA_LARGE_MIN, PA_LARGE_RATIO = 95, 1.3, 50, 90, 1.5
@@ -163,7 +163,7 @@ def markdown(data: dict) -> str:
         "filters actions so that no link of the start breaks; the guard replaces an action where the "
         "agent's own view shows it wrong (docs/guide.md, \"The guard\"). Policies: " + policies
         + f". Evaluation seed {data['seed']}, most likely action, paired initial states per K.\n\n"
-        + "| target (issue 12) | measured | verdict |\n|---|---|---|\n" + rows
+        + "| target | measured | verdict |\n|---|---|---|\n" + rows
         + "\n\n(The training-seed targets need three trainings each: docs/results/controller_guard, "
         "docs/results/assignment_guard.)\n\n"
         + "Rendezvous from every start family (same density as the disc, connected):\n\n"

@@ -1,4 +1,4 @@
-"""Robustness to faults (issue 6): convergence rate and t_RV against each fault's level for
+"""Robustness to faults: convergence rate and t_RV against each fault's level for
 the centralized expert, the circumcenter law and the learned policies, and per fault whether
 the learned policy degrades more or less gracefully than the circumcenter law."""
 

@@ -61,16 +61,13 @@ class CollectorSection:
     # run, so DAgger labels the states where the deployed policy goes wrong, e.g. a swarm that
     # stopped short of covering every target). PPO needs "random". (trainers/collect.py)
     exploration: str = "random"
-    # collection processes: 1 (default) = one process, the collector and the results of
-    # swarm-rl before workers existed, bit for bit; "auto" = every available core (at most
-    # env.num_envs). W > 1 splits the env.num_envs swarms over W workers (10 over 2: 5 + 5)
-    # with the same steps_per_batch, so the training budget is unchanged, and reseeds the
-    # workers before every batch from (seed, batch): a W-worker run repeats exactly with the
-    # same W and resumes exactly, but its starts and sampled actions differ from those of
-    # another W (so "auto" trains another policy on a machine with another core count). The
-    # default stays 1: at the default 10 swarms a worker's 5 cost what 10 do (per-step
-    # overhead), and 2 workers measured 1.5x the wall time of 1 (docs/benchmarks.md, Cores).
-    # A resumed run keeps its checkpoint's W. (trainers/collect.py)
+    # collection processes: 1 (default); "auto" = every available core (at most
+    # env.num_envs). Worker processes (W > 1, or prefetch) split the env.num_envs swarms over
+    # W workers (10 over 2: 5 + 5) with the same steps_per_batch, so the training budget is
+    # unchanged, and reseed the workers before every batch from (seed, batch): a W-worker run
+    # repeats exactly with the same W and resumes exactly, but its starts and sampled actions
+    # differ from those of another W (so "auto" trains another policy on a machine with
+    # another core count). A resumed run keeps its checkpoint's W. (trainers/collect.py)
     workers: Any = 1
     # DAgger: the collection workers (collector.workers processes, 1 included) collect the
     # next batch while the trainer updates on this one, so both run at once on two cores;
@@ -134,7 +131,7 @@ class EvalSection:
     trials: int = 10  # episodes per K during training
     final_agents: list = field(default_factory=lambda: [10, 20, 50, 100])  # K of the final table
     final_trials: int = 25  # episodes per K of the final table
-    baselines: list = field(default_factory=lambda: ["centralized", "circumcenter"])
+    baselines: list = field(default_factory=lambda: ["centralized", "circumcenter"])  # laws beside it in every table
     seed: int = 1000  # seed of evaluation initial states (distinct from training seeds)
     # processes of the final table's (policy, K) cells: "auto" = every available core; its
     # rows are those of 1, bit for bit (the periodic evaluations always run in-process)
@@ -156,10 +153,10 @@ class LoggerSection:
 
 @dataclass
 class TrainConfig:
-    task: str = "rendezvous"
+    task: str = "rendezvous"  # a registered task (swarm-rl tasks); its YAML gives the defaults below
     stage: str = "imitation"  # "imitation" (DAgger, dagger.py) or "finetune" (PPO, finetune_ppo.py)
     init: str = "none"  # finetune: the imitation checkpoint to start from, or "none" (random init)
-    seed: int = 0
+    seed: int = 0  # seed of the initial weights, the training starts and the sampled actions
     # torch device of the environment, the policy, the collector, the losses and the runs'
     # evaluations: "cpu" (default), "cuda", "cuda:N" or "mps"; one that this machine lacks
     # is an error. Initial weights, fault draws and the replay buffer's sampling use the CPU
@@ -175,6 +172,16 @@ class TrainConfig:
     train: TrainSection = field(default_factory=TrainSection)
     eval: EvalSection = field(default_factory=EvalSection)
     logger: LoggerSection = field(default_factory=LoggerSection)
+
+
+def _valid_keys(field_name: str) -> str:
+    """``"; valid keys of train: iterations, lr, ..."`` for a key its section lacks (else "")."""
+    section, *_ = field_name.rsplit(".", 1) if "." in field_name else ("",)
+    schema = OmegaConf.structured(TrainConfig)
+    node = OmegaConf.select(schema, section) if section else schema
+    if not isinstance(node, DictConfig) or field_name.rsplit(".", 1)[-1] in node:
+        return ""
+    return f"; valid keys of {section or 'the config'}: {', '.join(node.keys())}"
 
 
 def _check(cfg: DictConfig) -> None:
@@ -276,7 +283,7 @@ def load_config(overrides: list[str] | None = None, *, base: dict | None = None)
     except OmegaConfBaseException as error:
         field_name = getattr(error, "full_key", None) or "?"
         message = str(getattr(error, "msg", None) or error).split("\n")[0]
-        raise ValueError(f"invalid config field {field_name}: {message}") from None
+        raise ValueError(f"invalid config field {field_name}: {message}{_valid_keys(field_name)}") from None
     _check(cfg)
     return cfg
 
