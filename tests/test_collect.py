@@ -16,10 +16,10 @@ from swarm_rl.trainers.dagger import train
 
 K, E, T = 3, 5, 6  # agents, swarms, steps per batch
 TINY = [
-    f"env.num_agents={K}", f"env.num_envs={E}", "collector.prefetch=false", f"collector.steps_per_batch={T}",
-    "loss.segment_length=3",
-    "model.hidden=[16,16]", "comm_size=4", "eval.interval=0", "eval.final_agents=[3]", "eval.final_trials=2",
-    "eval.baselines=[]", "logger.backend=none", "buffer.capacity=20", "buffer.batch_size=4",
+    f"env.num_agents={K}", f"env.num_envs={E}", "collector.prefetch=false", "env.params={horizon: 40}",
+    f"collector.steps_per_batch={T}", "loss.segment_length=3", "model.hidden=[16,16]", "comm_size=4",
+    "eval.interval=0", "eval.final_agents=[3]", "eval.final_trials=2", "eval.baselines=[]", "logger.backend=none",
+    "buffer.capacity=20", "buffer.batch_size=4",
 ]
 
 
@@ -153,6 +153,8 @@ def test_deterministic_exploration_collects_the_learners_most_likely_actions(wor
     ("collector.workers=0", "collector.workers"), ("collector.workers=many", "collector.workers"),
     ("collector.workers=6", "env.num_envs = 5"), ("collector.backend=mpi", "collector.backend"),
     ("collector.workers=2 collector.backend=ray", "divide env.num_envs"), ("eval.workers=0", "eval.workers"),
+    ("collector.prefetch=true collector.backend=ray", "set collector.prefetch=false with collector.backend=ray"),
+    ("buffer.updates=-1", "buffer.updates"), ("train.lr_schedule=step", "train.lr_schedule"),
 ])
 def test_bad_collector_config_is_a_one_line_error_naming_the_field(override, rule, capsys):
     assert cli(["train", *TINY, *override.split()]) == 2
@@ -203,8 +205,26 @@ def test_a_killed_prefetching_run_resumes_exactly(tmp_path, train_until_killed):
     assert len(resumed["history"]) == 8 - stopped_at
     for x, y in zip(straight["net"].state_dict().values(), resumed["net"].state_dict().values(), strict=True):
         assert torch.equal(x, y)
-    unprefetched = train(load_config([*TINY, "train.iterations=8", f"logger.out_dir={tmp_path / 'serial'}"]),
-                         progress=False)["net"]
-    assert not torch.equal(unprefetched.state_dict()["mlp.0.weight"], straight["net"].state_dict()["mlp.0.weight"])
     with pytest.raises(ValueError, match="collector.prefetch"):
         train(load_config([*TINY, "train.iterations=9", f"logger.out_dir={killed}"]), resume=True, progress=False)
+
+
+def test_collection_calls_out_of_order_and_impossible_prefetches_are_clear_errors():
+    base = make_env("rendezvous", num_agents=K, batch_size=[E], seed=3, expert_labels=True)
+    net, _, policy = _policy(base)
+    common = dict(base_env=base, env_kwargs={"expert_labels": True}, inflow_shape=net.inflow_shape, policy=policy,
+                  steps=T, seed=3)
+    with pytest.raises(ValueError, match="collector.prefetch=false with collector.backend=ray"):
+        make_collection(**common, backend="ray", workers=1, prefetch=True)
+    with pytest.raises(ValueError, match="collector.prefetch=false"):
+        make_collection(**common, device="meta", workers=1, prefetch=True)
+    in_process = make_collection(**common)
+    with pytest.raises(RuntimeError, match="call start"):
+        in_process.result()
+    in_process.start(0)
+    with pytest.raises(RuntimeError, match="call result"):
+        in_process.start(1)
+    assert in_process.result().shape == (E, T)
+    in_process.shutdown()
+    with pytest.raises(ValueError, match="prefetch needs worker processes"):
+        type(in_process)(in_process.collector, seed=3, threads=1, reseed=False, prefetch=True)

@@ -224,3 +224,18 @@ def test_cli_workers_must_be_auto_or_a_positive_integer(value, capsys):
     with pytest.raises(SystemExit):
         main(["evaluate", "--workers", value])
     assert "--workers" in capsys.readouterr().err
+
+
+def test_auto_workers_stay_in_process_for_a_small_evaluation_and_use_every_core_for_a_large_one(monkeypatch):
+    from swarm_rl import parallel
+
+    monkeypatch.setattr(parallel, "available_cpus", lambda: 4)
+    assert parallel.worker_count("auto", work=parallel.POOL_MIN_WORK - 1) == 1
+    assert parallel.worker_count("auto", work=parallel.POOL_MIN_WORK) == 4
+    assert parallel.worker_count("auto") == 4 and parallel.worker_count(3, work=1) == 3
+
+
+def test_a_bad_hold_window_is_refused_before_any_worker_starts():
+    with pytest.raises(ValueError, match="hold_steps must be an integer >= 0"):
+        evaluate(task="rendezvous", policies=["centralized", "circumcenter"], agents=[3], trials=1, hold_steps=-1,
+                 workers=2, progress=False)

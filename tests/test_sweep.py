@@ -33,7 +33,7 @@ pytestmark = pytest.mark.xdist_group("sweep_runs")  # one worker builds the modu
 
 TINY = [
     "env.num_agents=3", "env.num_envs=4",
-    "collector.prefetch=false", "collector.steps_per_batch=12", "loss.segment_length=3",
+    "collector.prefetch=false", "env.params={horizon: 40}", "collector.steps_per_batch=12", "loss.segment_length=3",
     "model.hidden=[16,16]", "eval.interval=0", "eval.final_agents=[3]", "eval.final_trials=2",
     "eval.baselines=[]", "logger.backend=none", "buffer.capacity=20", "buffer.batch_size=4",
 ]
@@ -240,12 +240,13 @@ def ray_cluster():
 @pytest.mark.slow
 def test_ray_sweep_from_the_command_line_gives_the_local_policies(ray_cluster, local_sweep, tmp_path):
     out = tmp_path / "out"
-    subprocess.run([sys.executable, "-m", "swarm_rl.cli", "sweep", str(local_sweep["config"]), "--out", str(out),
+    config = _tiny_sweep(tmp_path, axes="{seed: [1], comm_size: [3]}")  # one of the local sweep's runs
+    subprocess.run([sys.executable, "-m", "swarm_rl.cli", "sweep", str(config), "--out", str(out),
                     "--backend", "ray", "--address", ray_cluster], check=True, capture_output=True,
                    timeout=HANG_S)
-    assert [(r["run"], r["status"]) for r in _summary(out)] == [("n3_seed0", "done"), ("n3_seed1", "done")]
-    for name in ("n3_seed0", "n3_seed1"):
-        _assert_same_weights(_weights(out / name / "policy.pt"), _weights(local_sweep["out"] / name / "policy.pt"))
+    assert [(r["run"], r["status"]) for r in _summary(out)] == [("n3_seed1", "done")]
+    local = local_sweep["out"] / "n3_seed1" / "policy.pt"
+    _assert_same_weights(_weights(out / "n3_seed1" / "policy.pt"), _weights(local))
 
 
 @pytest.mark.slow

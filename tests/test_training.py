@@ -16,7 +16,7 @@ TINY = [
     "env.num_agents=3", "env.num_envs=4", "collector.steps_per_batch=12", "loss.segment_length=3",
     "model.hidden=[16,16]", "comm_size=4", "eval.interval=0", "eval.final_agents=[3]",
     "eval.final_trials=2", "eval.baselines=[centralized]", "logger.backend=none", "collector.workers=1",
-    "collector.prefetch=false", "eval.workers=1",
+    "collector.prefetch=false", "env.params={horizon: 40}", "eval.workers=1",
 ]
 
 
@@ -71,7 +71,8 @@ def test_checkpoint_round_trip_and_mismatch_errors(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("buffer", [[], ["buffer.capacity=20"]], ids=["filling-buffer", "wrapping-buffer"])
+@pytest.mark.parametrize("buffer", [[], ["buffer.capacity=20", "train.lr_schedule=cosine"]],
+                         ids=["filling-buffer", "wrapping-buffer-cosine-lr"])
 def test_resume_after_kill_matches_an_uninterrupted_run(tmp_path, train_until_killed, buffer):
     iterations = 14
     straight = train(_config(tmp_path / "straight", f"train.iterations={iterations}", *buffer), progress=False)["net"]
@@ -175,8 +176,9 @@ def test_render_accepts_a_checkpoint_path(tmp_path):
 
 @pytest.mark.slow
 def test_evaluation_during_training_does_not_change_the_run(tmp_path):
-    quiet = train(_config(tmp_path / "a", "train.iterations=4"), progress=False)["net"]
-    watched = train(_config(tmp_path / "b", "train.iterations=4", "eval.interval=1", "eval.agents=[3,4]",
+    short = "env.params={horizon: 40}"  # episodes of an untrained policy end at the horizon
+    quiet = train(_config(tmp_path / "a", "train.iterations=4", short), progress=False)["net"]
+    watched = train(_config(tmp_path / "b", "train.iterations=4", short, "eval.interval=1", "eval.agents=[3,4]",
                             "eval.trials=2"), progress=False)
     assert "eval/convergence_rate_K4" in watched["history"][0]
     _assert_same_parameters(quiet, watched["net"])
@@ -231,3 +233,14 @@ def _leaf_keys(tree, prefix=""):
             yield from _leaf_keys(value, f"{prefix}{key}.")
         else:
             yield f"{prefix}{key}"
+
+
+def test_the_cosine_schedule_decays_to_zero_and_a_constant_run_resumes_only_constant(tmp_path):
+    history = train(_config(tmp_path, "train.iterations=4", "train.lr_schedule=cosine", "train.lr=0.01"),
+                    progress=False)["history"]
+    rates = [m["train/lr"] for m in history]
+    assert rates[0] == pytest.approx(0.01) and all(a > b for a, b in zip(rates, rates[1:])) and rates[-1] < 0.01 / 2
+    constant = tmp_path / "constant"
+    train(_config(constant, "train.iterations=1"), progress=False)
+    with pytest.raises(ValueError, match="train.lr_schedule=constant"):
+        train(_config(constant, "train.iterations=2", "train.lr_schedule=cosine"), resume=True, progress=False)

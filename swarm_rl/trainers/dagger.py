@@ -53,6 +53,8 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
                                comm_size=cfg.comm_size, **cfg.model).to(run.device)  # initialised on the CPU
     mixture = ExpertMixture(cfg.collector.beta)
     prefetch = bool(cfg.collector.prefetch) and run.device.type == "cpu"  # worker processes: the CPU only
+    if run.state is not None:  # refused before any collection worker starts
+        _check_resumable_collection(run.state, cfg, prefetch=prefetch)
     collection = run.collection(TensorDictSequential(make_actor(net), mixture), inflow_shape=net.inflow_shape,
                                 prefetch=prefetch)
     loss_fn = ImitationLoss(net, hold_weight=cfg.loss.hold_weight)
@@ -64,20 +66,18 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
     if cfg.buffer.capacity:
         buffer = PackedReplayBuffer(capacity=cfg.buffer.capacity, batch_size=cfg.buffer.batch_size,
                                     num_agents=cfg.env.num_agents, num_bins=env.num_bins, device=run.device)
-    start = run.restore(net, optimizer)
+    try:
+        start = run.restore(net, optimizer)
+    except ValueError:
+        collection.shutdown()  # its worker processes end with the refused run
+        raise
     in_flight = None  # prefetch: the weights that collect the batch after the checkpoint's
     if run.state is not None:
         mixture.beta = run.state["beta"]
         if buffer is not None and run.state.get("buffer") is not None:
             buffer.load_state_dict(run.state["buffer"])
-        if run.state.get("prefetch", False) != prefetch:
-            raise ValueError(f"config field collector.prefetch: the checkpoint was collected with "
-                             f"collector.prefetch={not prefetch}; resume with that value to continue it exactly")
         in_flight = run.state.get("collector_policy")  # None after the run's last batch
         if scheduler is not None:
-            if run.state.get("scheduler") is None:
-                raise ValueError("config field train.lr_schedule: the checkpoint was trained with a constant "
-                                 "learning rate; resume with train.lr_schedule=constant")
             scheduler.load_state_dict(run.state["scheduler"])
     total = cfg.train.iterations
 
@@ -85,7 +85,8 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
         run.save(iteration, metrics, net, optimizer, beta=mixture.beta,
                  buffer=buffer.state_dict() if buffer is not None else None,
                  scheduler=scheduler.state_dict() if scheduler is not None else None,
-                 prefetch=prefetch, collector_policy=collection.sent_weights() if prefetch and iteration < total else None)
+                 prefetch=prefetch,
+                 collector_policy=collection.sent_weights() if prefetch and iteration < total else None)
 
     # ----- training loop -----------------------------------------------------------
     if prefetch and start < total:
@@ -135,6 +136,17 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
     # ----- final evaluation ----------------------------------------------------------
     rows = run.finish(collection)
     return {"history": run.history, "rows": rows, "net": net}
+
+
+def _check_resumable_collection(state: dict, cfg: DictConfig, *, prefetch: bool) -> None:
+    """A ValueError where the config would not continue the checkpoint's run exactly."""
+    if state.get("prefetch", False) != prefetch:
+        raise ValueError(f"config field collector.prefetch: the checkpoint was collected with "
+                         f"collector.prefetch={not prefetch}; resume with that value to continue it exactly")
+    if (cfg.train.lr_schedule == "cosine") != (state.get("scheduler") is not None):
+        was = "cosine" if state.get("scheduler") is not None else "constant"
+        raise ValueError(f"config field train.lr_schedule: the checkpoint was trained with a {was} learning "
+                         f"rate; resume with train.lr_schedule={was}")
 
 
 def main(overrides: list[str] | None = None, *, resume: bool = False, progress: bool = True) -> dict:
