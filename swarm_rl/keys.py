@@ -10,6 +10,9 @@ AGENTS = "agents"
 # Per-agent entries, shape [*B, K, ...].
 OBSERVATION = (AGENTS, "observation")  # [*B, K, P] bin counts (PA: [*B, K, 3P]; guided navigation: 2P)
 ACTION = (AGENTS, "action")  # [*B, K] index of the chosen action centre
+SHIELD_CHANGED = (AGENTS, "shield_changed")  # [*B, K] bool: the connectivity shield replaced the action
+GUARD_CHANGED = (AGENTS, "guard_changed")  # [*B, K] bool: the guard replaced the action
+WRAPPER_CHANGES = {"shield": SHIELD_CHANGED, "guard": GUARD_CHANGED}  # wrapper -> its flag
 EXPERT_ACTION = (AGENTS, "expert_action")  # [*B, K] the centralized expert's label
 EXPERT_TARGET = (AGENTS, "expert_target")  # [*B, K] int64 target of each agent in the expert's assignment
 ADJACENCY = (AGENTS, "adjacency")  # [*B, K, K] bool, i sees j

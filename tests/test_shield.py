@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -192,3 +194,64 @@ def test_the_training_final_table_runs_the_shielded_policy(tmp_path, tiny_run):
     assert [r["policy"] for r in shielded] == ["centralized", "learned", "shield:learned"]
     plain = train(load_config([*tiny, "eval.shield=false", f"logger.out_dir={tmp_path / 'b'}"]), progress=False)["rows"]
     assert [r["policy"] for r in plain] == ["centralized", "learned"]
+
+
+class _Constant(TensorDictModuleBase):
+    """Every swarm takes the same actions, one per agent, at every step."""
+
+    def __init__(self, actions):
+        super().__init__()
+        self.actions = torch.tensor(actions)
+        self.in_keys, self.out_keys = [keys.OBSERVATION], [keys.ACTION]
+
+    def forward(self, td):
+        td.set(keys.ACTION, self.actions.expand(*td.batch_size, -1).clone())
+        return td
+
+
+def _pair_env(monkeypatch, sparse=False):
+    """Two agents 0.95 apart (d_lim 1, eps 0.7): one visibility link, not yet met."""
+    env = RendezvousEnv(num_agents=2, batch_size=[3], seed=0, expert_labels=False, horizon=30,
+                        neighbours="sparse" if sparse else "dense")
+    start = torch.tensor([[0.0, 0.0], [0.95, 0.0]])
+
+    def sample(n):
+        return TensorDict({"positions": start.expand(n, -1, -1).clone(), "velocities": torch.zeros(n, 2, 2)},
+                          batch_size=[n])
+
+    monkeypatch.setattr(env, "_sample_states", sample)
+    return env
+
+
+@pytest.mark.parametrize("sparse", [False, True], ids=["dense", "sparse"])
+def test_the_wrapper_counters_see_a_shield_that_must_correct_and_one_that_must_not(monkeypatch, sparse):
+    from swarm_rl.evaluation import run_episodes
+    from swarm_rl.experts.shield import ConnectivityShield
+    from swarm_rl.tasks import make_guard
+
+    env = _pair_env(monkeypatch, sparse)
+    apart = _Constant([5, 1])  # agent 0 heads for -x, agent 1 for +x: the link breaks
+    alone = run_episodes(env, apart)
+    assert alone.changed == {} and alone.lost_links.tolist() == [1, 1, 1]
+    shielded = run_episodes(env, ConnectivityShield(apart, env))
+    assert shielded.lost_links.tolist() == [0, 0, 0]
+    assert (shielded.changed["shield"] > 0).all() and shielded.agent_steps.tolist() == [60, 60, 60]  # never met
+    hold = _Constant([0, 0])  # holding breaks nothing: the shield never acts, the guard moves both
+    untouched = run_episodes(env, ConnectivityShield(hold, env))
+    assert untouched.changed["shield"].tolist() == [0, 0, 0] and untouched.lost_links.tolist() == [0, 0, 0]
+    guarded = run_episodes(env, ConnectivityShield(make_guard(hold, env), env))
+    assert (guarded.changed["guard"] > 0).all() and not guarded.times.isnan().any()
+    assert (guarded.agent_steps == 2 * guarded.times.long()).all()  # counted up to each swarm's goal
+
+
+def test_evaluate_reports_the_wrapper_shares_and_the_lost_links():
+    rows = evaluate(task="rendezvous", policies=["circumcenter", "shield:guard:circumcenter"], agents=[6],
+                    trials=3, seed=1000, progress=False)
+    plain, wrapped = rows
+    assert math.isnan(plain["shield_pct"]) and math.isnan(plain["guard_pct"])
+    assert 0 <= wrapped["shield_pct"] <= 100 and 0 <= wrapped["guard_pct"] <= 100
+    assert wrapped["lost_start_links"] == 0 and plain["lost_start_links"] >= 0
+    from swarm_rl.evaluation import format_table
+
+    table = format_table(rows)
+    assert "| shield % | guard % | lost links |" in table and "| - | - |" in table

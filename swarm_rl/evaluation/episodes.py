@@ -23,12 +23,20 @@ class Episodes:
         goal: [T, B] bool, whether the goal held after each step (row 0: the reset), and
         centroids: [T, B, 2], the swarms' mean positions; ``None`` unless a hold window
             was asked for (:func:`swarm_rl.evaluation.hold.hold_outcome` reads them).
+        changed: wrapper name (``"shield"``, ``"guard"``) -> [B] the agent-steps, up to
+            each swarm's goal time, in which that wrapper replaced the action it was handed
+            (only the wrappers the policy has); ``agent_steps`` [B] counts them all.
+        lost_links: [B] the visibility links of the start (pairs within ``d_lim``) that
+            were longer than ``d_lim`` at some evaluated step, hold window included.
     """
 
     times: torch.Tensor
     frames: list[TensorDict] = field(default_factory=list)
     goal: torch.Tensor | None = None
     centroids: torch.Tensor | None = None
+    changed: dict[str, torch.Tensor] = field(default_factory=dict)
+    agent_steps: torch.Tensor | None = None
+    lost_links: torch.Tensor | None = None
 
     @property
     def success(self) -> torch.Tensor:
@@ -65,14 +73,28 @@ def run_episodes(
 
 def _run(env, policy, *, max_steps: int, record: bool, hold_steps: int) -> Episodes:
     td = env.reset()
-    times = torch.full((env.batch_size[0],), torch.nan, device="cpu")  # kept on the CPU, as are goal, centroids
+    b = env.batch_size[0]
+    times = torch.full((b,), torch.nan, device="cpu")  # kept on the CPU, as are goal, centroids
     frames = [_frame(td)] if record else []
     goal, centroids = [], []  # per step, kept only for a hold window
     if hold_steps:
         goal.append(td.get(keys.TERMINATED).reshape(-1).cpu())
         centroids.append(td.get(keys.POSITIONS).mean(-2).cpu())
+    links = _start_links(td.get(keys.POSITIONS), env.d_lim)
+    lost = torch.zeros(len(links[0]), dtype=torch.bool, device=links[0].device)
+    changed, agent_steps = {}, torch.zeros(b, dtype=torch.long)
     for t in range(1, max_steps + hold_steps + 1):
-        td = env.step(policy(td))
+        td = policy(td)
+        if t <= max_steps:  # the agent-steps up to each swarm's goal
+            counting = times.isnan()
+            agent_steps += counting.long() * env.num_agents
+            for name, key in keys.WRAPPER_CHANGES.items():
+                flag = td.get(key, None)
+                if flag is not None:
+                    steps = flag.reshape(b, -1).sum(-1).cpu() * counting
+                    changed[name] = changed.get(name, torch.zeros(b, dtype=torch.long)) + steps
+        td = env.step(td)
+        lost |= _broken(td.get(("next", *keys.POSITIONS)), links, env.d_lim)
         terminated = td.get(("next", keys.TERMINATED)).reshape(-1).cpu()
         if t <= max_steps:
             times[terminated & times.isnan()] = float(t)
@@ -85,6 +107,26 @@ def _run(env, policy, *, max_steps: int, record: bool, hold_steps: int) -> Episo
         waiting = (times.isnan() & (t < max_steps)) | (times + hold_steps > t)  # [B]
         if not waiting.any():
             break
-    if not hold_steps:
-        return Episodes(times=times, frames=frames)
-    return Episodes(times=times, frames=frames, goal=torch.stack(goal), centroids=torch.stack(centroids))
+    swarm = links[0].cpu().div(env.num_agents, rounding_mode="floor")
+    lost_links = torch.zeros(b, dtype=torch.long).index_add_(0, swarm, lost.long().cpu())
+    out = Episodes(times=times, frames=frames, changed=changed, agent_steps=agent_steps, lost_links=lost_links)
+    if hold_steps:
+        out.goal, out.centroids = torch.stack(goal), torch.stack(centroids)
+    return out
+
+
+def _start_links(positions: torch.Tensor, d_lim: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The visibility links of the start as flat (swarm, agent) index pairs, each once (a
+    cell list for large swarms: O(K * degree))."""
+    from swarm_rl.core.neighbours import radius_pairs
+
+    pairs = radius_pairs(positions, radius=d_lim)
+    keep = pairs.row < pairs.col
+    return pairs.row[keep], pairs.col[keep]
+
+
+def _broken(positions: torch.Tensor, links, d_lim: float) -> torch.Tensor:
+    """[E] bool: which start links are longer than ``d_lim`` now."""
+    flat = positions.reshape(-1, 2)
+    gap = flat[links[0]] - flat[links[1]]
+    return gap[:, 0].square() + gap[:, 1].square() > d_lim * d_lim

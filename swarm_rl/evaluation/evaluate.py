@@ -21,7 +21,9 @@ COLUMNS = (
     "task", "policy", "num_agents", "trials", "successes", "convergence_rate",
     "mean_time", "std_time", "median_time", "ci95_time", "p95_time",
     "hold_rate", "met_rate", "median_drift", "max_drift",
+    "shield_pct", "guard_pct", "lost_start_links",
 )
+WRAPPER_COLUMNS = {"shield": "shield_pct", "guard": "guard_pct"}  # wrapper -> its column
 
 
 def summarize(times: torch.Tensor, hold: Hold | None = None) -> dict[str, float | int]:
@@ -46,6 +48,19 @@ def summarize(times: torch.Tensor, hold: Hold | None = None) -> dict[str, float 
         "p95_time": p95,
         **summarize_hold(hold),
     }
+
+
+def summarize_wrappers(episodes) -> dict[str, float | int]:
+    """How much the wrappers steered a cell: ``shield_pct``, ``guard_pct``, the percentage of
+    agent-steps up to each trial's goal in which that wrapper replaced the action it was
+    handed (NaN for a policy without it), and ``lost_start_links``, the links of the start
+    that broke at some step (summed over the trials)."""
+    total = int(episodes.agent_steps.sum())
+    out = {column: math.nan for column in WRAPPER_COLUMNS.values()}
+    for name, changed in episodes.changed.items():
+        out[WRAPPER_COLUMNS[name]] = 100.0 * int(changed.sum()) / total if total else math.nan
+    out["lost_start_links"] = int(episodes.lost_links.sum())
+    return out
 
 
 def evaluate(
@@ -156,7 +171,8 @@ def _cell(cell: tuple[int, str], *, task, trials, seed, env_kwargs, make_policy,
     if hold_steps:
         hold = hold_outcome(episodes.goal, episodes.centroids, episodes.times, hold_steps=hold_steps,
                             drift_limit=limit)
-    return {"task": task, "policy": name, "num_agents": k, **summarize(episodes.times, hold)}
+    return {"task": task, "policy": name, "num_agents": k, **summarize(episodes.times, hold),
+            **summarize_wrappers(episodes)}
 
 
 def write_results(rows: list[dict], out_dir: str | Path, *, plot: bool = True) -> dict[str, Path]:
@@ -167,7 +183,7 @@ def write_results(rows: list[dict], out_dir: str | Path, *, plot: bool = True) -
     with open(paths["csv"], "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=COLUMNS)
         writer.writeheader()
-        writer.writerows({c: row[c] for c in COLUMNS} for row in rows)
+        writer.writerows({c: row.get(c, math.nan) for c in COLUMNS} for row in rows)
     paths["json"].write_text(json.dumps(rows, indent=2, allow_nan=True) + "\n")
     if plot:
         from swarm_rl.evaluation.plots import plot_results
@@ -178,12 +194,16 @@ def write_results(rows: list[dict], out_dir: str | Path, *, plot: bool = True) -
 
 def format_table(rows: list[dict]) -> str:
     """A Markdown table of the rows (times in steps, convergence rate in percent); with
-    the hold columns (hold and met rates in percent, centroid drift) where any row has them."""
+    the hold columns (hold and met rates in percent, centroid drift) where any row has them,
+    and the wrappers' columns (shield %, guard %, lost start links) where any row ran one."""
     held = any(not math.isnan(r.get("hold_rate", math.nan)) for r in rows)
+    wrapped = any(not math.isnan(r.get(c, math.nan)) for r in rows for c in WRAPPER_COLUMNS.values())
     head = "| task | policy | K | trials | CR % | mean t | std t | p95 t |"
     rule = "|---|---|---:|---:|---:|---:|---:|---:|"
     if held:
         head, rule = head + " hold % | met % | drift med | drift max |", rule + "---:|---:|---:|---:|"
+    if wrapped:
+        head, rule = head + " shield % | guard % | lost links |", rule + "---:|---:|---:|"
     lines = [head, rule]
     for r in rows:
         line = (
@@ -193,5 +213,9 @@ def format_table(rows: list[dict]) -> str:
         if held:
             line += (f" {r['hold_rate']:.0f} | {r['met_rate']:.0f} | {r['median_drift']:.2f} |"
                      f" {r['max_drift']:.2f} |")
+        if wrapped:
+            shares = " | ".join("-" if math.isnan(r.get(c, math.nan)) else f"{r[c]:.1f}"
+                                for c in WRAPPER_COLUMNS.values())
+            line += f" {shares} | {r.get('lost_start_links', '-')} |"
         lines.append(line)
     return "\n".join(lines)

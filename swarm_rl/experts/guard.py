@@ -224,12 +224,13 @@ class Guard(TensorDictModuleBase):
         self.register_buffer("centres", centres.clone())
         hold_action(self.centres)  # the laws need one
         self.in_keys = list(dict.fromkeys([*policy.in_keys, *self.law_keys]))
-        self.out_keys = list(dict.fromkeys([*policy.out_keys, keys.ACTION]))
+        self.out_keys = list(dict.fromkeys([*policy.out_keys, keys.ACTION, keys.GUARD_CHANGED]))
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         tensordict = self.policy(tensordict)
         optional = present_entries(tensordict, self.optional_keys)
-        action = self.law(*(tensordict.get(key) for key in self.law_keys), self.centres,
-                          action=tensordict.get(keys.ACTION), **optional)
+        wanted = tensordict.get(keys.ACTION)
+        action = self.law(*(tensordict.get(key) for key in self.law_keys), self.centres, action=wanted, **optional)
         tensordict.set(keys.ACTION, action)
+        tensordict.set(keys.GUARD_CHANGED, action != wanted)  # counted by run_episodes
         return tensordict

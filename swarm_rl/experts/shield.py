@@ -134,7 +134,7 @@ class ConnectivityShield(TensorDictModuleBase):
         graph = keys.NEIGHBOURS if getattr(env, "sparse", False) else keys.ADJACENCY  # the env's layout
         self.graph_key = graph
         self.in_keys = list(dict.fromkeys([*policy.in_keys, keys.POSITIONS, keys.VELOCITIES, graph]))
-        self.out_keys = list(dict.fromkeys([*policy.out_keys, keys.ACTION]))
+        self.out_keys = list(dict.fromkeys([*policy.out_keys, keys.ACTION, keys.SHIELD_CHANGED]))
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         tensordict = self.policy(tensordict)
@@ -144,6 +144,7 @@ class ConnectivityShield(TensorDictModuleBase):
             self.centres, **self.params,
         )
         ok = allowed.gather(-1, action.unsqueeze(-1)).squeeze(-1)
+        tensordict.set(keys.SHIELD_CHANGED, ~ok)  # counted by run_episodes
         if ok.all():
             return tensordict
         logits = tensordict.get(keys.LOGITS, None)
