@@ -127,7 +127,8 @@ class Collection:
     def __init__(self, collector, *, seed: int, threads: int, reseed: bool, stacked: bool = False,
                  policy=None, prefetch: bool = False):
         if prefetch and (not reseed or policy is None):
-            raise ValueError("prefetch needs worker processes and their policy (the in-process collector runs in the caller)")
+            raise ValueError("prefetch needs worker processes and their policy "
+                             "(the in-process collector runs in the caller)")
         self.collector, self.seed, self.threads = collector, seed, threads
         self.reseed, self.stacked, self.prefetch = reseed, stacked, prefetch
         self.policy = policy
