@@ -82,7 +82,7 @@ def _run(env, policy, *, max_steps: int, record: bool, hold_steps: int) -> Episo
         centroids.append(td.get(keys.POSITIONS).mean(-2).cpu())
     links = _start_links(td.get(keys.POSITIONS), env.d_lim)
     lost = torch.zeros(len(links[0]), dtype=torch.bool, device=links[0].device)
-    changed, agent_steps = {}, torch.zeros(b, dtype=torch.long)
+    changed, agent_steps = {}, torch.zeros(b, dtype=torch.long, device="cpu")
     for t in range(1, max_steps + hold_steps + 1):
         td = policy(td)
         if t <= max_steps:  # the agent-steps up to each swarm's goal
@@ -92,7 +92,7 @@ def _run(env, policy, *, max_steps: int, record: bool, hold_steps: int) -> Episo
                 flag = td.get(key, None)
                 if flag is not None:
                     steps = flag.reshape(b, -1).sum(-1).cpu() * counting
-                    changed[name] = changed.get(name, torch.zeros(b, dtype=torch.long)) + steps
+                    changed[name] = changed.get(name, torch.zeros(b, dtype=torch.long, device="cpu")) + steps
         td = env.step(td)
         lost |= _broken(td.get(("next", *keys.POSITIONS)), links, env.d_lim)
         terminated = td.get(("next", keys.TERMINATED)).reshape(-1).cpu()
@@ -108,7 +108,7 @@ def _run(env, policy, *, max_steps: int, record: bool, hold_steps: int) -> Episo
         if not waiting.any():
             break
     swarm = links[0].cpu().div(env.num_agents, rounding_mode="floor")
-    lost_links = torch.zeros(b, dtype=torch.long).index_add_(0, swarm, lost.long().cpu())
+    lost_links = torch.zeros(b, dtype=torch.long, device="cpu").index_add_(0, swarm, lost.long().cpu())
     out = Episodes(times=times, frames=frames, changed=changed, agent_steps=agent_steps, lost_links=lost_links)
     if hold_steps:
         out.goal, out.centroids = torch.stack(goal), torch.stack(centroids)
