@@ -6,9 +6,10 @@
 #   large swarm have (0 gives the paper's disc; evaluation always starts from the disc).
 # - env.goal_hold: 20 runs a training episode until the swarm has stayed met 20 more steps,
 #   so the policy also imitates the expert on a met swarm and learns to stay there.
-# - 50 swarms a step (env.num_envs) in fewer, larger batches: a step of 50 swarms costs
-#   little more than one of 10, and collector.prefetch lets a worker process collect the
-#   next batch while the trainer updates on this one.
+# - 100 swarms a step (env.num_envs) in fewer, larger batches (150 of 48 steps, 16 updates
+#   of 64 segments each): a step of 100 swarms costs little more than one of 10, and
+#   collector.prefetch lets a worker process collect the next batch while the trainer
+#   updates on this one.
 # - The final table also runs the policy behind the connectivity shield and the guard
 #   (eval.shield, eval.guard: the row shield:guard:learned); training is unchanged.
 # docs/benchmarks.md (Training speed) has what this recipe measured; every field is documented
@@ -18,7 +19,7 @@ seed: 0
 comm_size: 25
 env:
   num_agents: 10
-  num_envs: 50
+  num_envs: 100
   patch_of: 100
   goal_hold: 20
 model:
@@ -30,15 +31,16 @@ loss:
 buffer:
   capacity: 8000
   batch_size: 64
+  updates: 16
 collector:
   steps_per_batch: 48
   beta: 0.0
   prefetch: true
 train:
-  iterations: 300
+  iterations: 150
   lr: 3.0e-3
 eval:
-  interval: 50
+  interval: 25
   agents: [10]
   final_agents: [10, 20, 50, 100]
   baselines: [centralized, circumcenter]
