@@ -149,7 +149,8 @@ class Collection:
             if weights is not None:
                 current = {k: v.clone() for k, v in self.policy.state_dict().items()}
                 self.policy.load_state_dict(weights)
-            self._sent = {k: v.detach().clone() for k, v in self.policy.state_dict().items()}
+            if self.prefetch:  # what a checkpoint needs to restart the batch in flight
+                self._sent = {k: v.detach().clone() for k, v in self.policy.state_dict().items()}
             self.collector.update_policy_weights_()
             if current is not None:
                 self.policy.load_state_dict(current)
@@ -171,8 +172,8 @@ class Collection:
         return self.result()
 
     def sent_weights(self) -> dict | None:
-        """The policy's state dict as sent with the last :meth:`start` (the batch in flight
-        between two batches with ``prefetch``), or ``None``."""
+        """With ``prefetch``, the policy's state dict as sent with the last :meth:`start` (the
+        batch in flight between two batches); else ``None``."""
         return self._sent
 
     def shutdown(self) -> None:
