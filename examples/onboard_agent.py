@@ -11,7 +11,10 @@ robot runs the same program; one cycle of robot ``i`` is
    per bin (particle assignment: then covered and uncovered targets per bin, ``3P``);
 2. **act**: the program maps (observation, inflow) to the probabilities of the ``P``
    actions and the outflow ``[P, n]``; the robot takes the most likely action, a waypoint
-   at ``action_centres[action]`` from its position (action 0 holds);
+   at ``action_centres[action]`` from its position (action 0 holds). Behind the
+   connectivity shield (``<stem>.shield<suffix>``, on by default) it takes the most likely
+   action that cannot break a link to a neighbour it sees, from its own velocity and the
+   neighbours' relative positions and velocities: the action of ``shield:CHECKPOINT``;
 3. **send**: to every neighbour ``j``, the outflow row of the bin ``j`` lies in;
 4. **receive**: it files the message of each neighbour under the bin in which it saw that
    neighbour at step 1 and averages per bin (an empty bin receives zeros): this is the
@@ -27,8 +30,9 @@ Run it:
 
 ``--simulate`` (which needs swarm_rl for the world, not for the robots) runs ``K`` of these
 loops side by side in the task's environment, the environment only moving the robots to
-their waypoints, and with ``--checkpoint`` also runs the TorchRL actor of the checkpoint on
-the same states and counts the steps where any robot's action differs from the actor's.
+their waypoints, and with ``--checkpoint`` also runs the TorchRL actor of the checkpoint
+(behind ``swarm_rl.deploy.ConnectivityShield`` unless ``--no-shield``) on the same states
+and counts the steps where any robot's action differs from the actor's.
 """
 
 from __future__ import annotations
@@ -41,15 +45,26 @@ from pathlib import Path
 import torch
 
 
+def load_program(path: str | Path, kind: str) -> torch.nn.Module:
+    """A ``.pt2`` (``kind`` export) or TorchScript program."""
+    if kind == "export":
+        return torch.export.load(str(path)).module()
+    if kind == "torchscript":
+        return torch.jit.load(str(path))
+    raise ValueError(f"this example runs .pt2 and TorchScript programs; run {kind!r} ones with their runtime")
+
+
 def load_agent(program: str | Path) -> tuple[torch.nn.Module, dict]:
     """The exported program and its metadata (``<program>.json``)."""
     meta = json.loads(Path(f"{program}.json").read_text())
-    kind = meta["program"]["format"]
-    if kind == "export":
-        return torch.export.load(str(program)).module(), meta
-    if kind == "torchscript":
-        return torch.jit.load(str(program)), meta
-    raise ValueError(f"this example runs .pt2 and TorchScript programs; run {kind!r} ones with their runtime")
+    return load_program(program, meta["program"]["format"]), meta
+
+
+def load_shield(program: str | Path, meta: dict) -> torch.nn.Module:
+    """The connectivity shield exported beside ``program``."""
+    if not meta.get("shield"):
+        raise ValueError(f"{program}.json names no shield program; export the checkpoint again")
+    return load_program(Path(program).with_name(meta["shield"]["file"]), meta["shield"]["format"])
 
 
 def radial_bins(relative: torch.Tensor, *, r_in: float, num_sectors: int) -> torch.Tensor:
@@ -67,14 +82,17 @@ def radial_bins(relative: torch.Tensor, *, r_in: float, num_sectors: int) -> tor
 class OnboardAgent:
     """The state and the four steps of one robot (``neighbours`` are keyed by robot id)."""
 
-    def __init__(self, program: str | Path):
+    def __init__(self, program: str | Path, *, shield: bool = True):
         self.program, self.meta = load_agent(program)
+        self.shield = load_shield(program, self.meta) if shield else None
         m = self.meta
         self.p, self.n, self.d_lim = m["num_bins"], m["comm_size"], m["d_lim"]
         self.centres = torch.tensor(m["action_centres"], dtype=torch.float32)  # [P, 2]
         self.inflow = torch.zeros(m["inflow_shape"])  # recurrent: zeros at the first cycle
         self.bins: dict[int, int] = {}  # bin of every visible neighbour at the last observation
+        self.offsets = torch.zeros(0, 2)  # their relative positions, by id
         self.outflow = torch.zeros(self.p, self.n)
+        self.shield_changed = False  # did the shield replace the last action?
 
     def _binned(self, relative: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """relative [M, 2] -> visible [M] bool, bins [M] int64"""
@@ -90,6 +108,7 @@ class OnboardAgent:
         relative = torch.stack([neighbours[j] for j in ids]) if ids else torch.zeros(0, 2)
         visible, bins = self._binned(relative)
         self.bins = {j: int(b) for j, b, v in zip(ids, bins, visible) if v}
+        self.offsets = relative[visible]
         if targets is not None:
             seen, target_bins = self._binned(targets)
         blocks = []
@@ -115,10 +134,21 @@ class OnboardAgent:
         self.bins = {j: int(b) for j, b in enumerate(neighbour_bins.tolist()) if b < self.p}
         return observation
 
-    def act(self, observation: torch.Tensor) -> tuple[int, torch.Tensor]:
-        """-> the most likely action and its waypoint relative to the robot [2]"""
+    def act(self, observation: torch.Tensor, velocity: torch.Tensor | None = None,
+            velocities: dict[int, torch.Tensor] | None = None) -> tuple[int, torch.Tensor]:
+        """observation [obs_dim]; behind the shield also the robot's velocity [2] and
+        {id: velocity [2]} of the neighbours seen at the last observation -> the action
+        and its waypoint relative to the robot [2]"""
         probs, self.outflow = self.program(observation, self.inflow)  # [P], [P, n]
         action = int(probs.argmax())
+        if self.shield is not None:
+            if velocity is None or velocities is None:
+                raise ValueError("behind the shield, act needs the robot's velocity and its neighbours' velocities")
+            seen = sorted(self.bins)  # the order of self.offsets
+            neighbour_velocities = torch.stack([velocities[j] for j in seen]) if seen else torch.zeros(0, 2)
+            shielded = int(self.shield(probs, velocity, self.offsets, neighbour_velocities,
+                                       torch.ones(len(seen), dtype=torch.bool)))
+            self.shield_changed, action = shielded != action, shielded
         return action, self.centres[action]
 
     def send(self) -> dict[int, torch.Tensor]:
@@ -139,26 +169,31 @@ class OnboardAgent:
         return self.inflow
 
 
-def demo(program: str) -> None:
+def demo(program: str, *, shield: bool = True) -> None:
     """One cycle of one robot with three neighbours (and no messages yet)."""
-    robot = OnboardAgent(program)
+    robot = OnboardAgent(program, shield=shield)
     neighbours = {1: torch.tensor([0.5, 0.1]), 2: torch.tensor([-0.3, 0.6]), 3: torch.tensor([1.4, 0.0])}
+    velocities = {1: torch.tensor([0.3, 0.0]), 2: torch.tensor([0.0, 0.2]), 3: torch.tensor([0.0, 0.0])}
     targets = torch.tensor([[0.2, -0.4], [-0.8, -0.2]])
     covered = torch.tensor([False, True])
     observation = robot.observe(neighbours, targets, covered)
-    action, waypoint = robot.act(observation)
+    action, waypoint = robot.act(observation, torch.zeros(2), velocities)
     print(f"task {robot.meta['task']}: P = {robot.p} actions, n = {robot.n} message values per bin")
     print(f"observation {observation.tolist()} (robot 3 is beyond d_lim = {robot.d_lim})")
     print(f"action {action}: waypoint {waypoint.tolist()} from here")
+    if robot.shield is not None:
+        print(f"the connectivity shield {'replaced' if robot.shield_changed else 'kept'} the policy's action")
     print("sends " + ", ".join(f"robot {j}: outflow[{b}]" for j, b in robot.bins.items()))
 
 
 def swarm_cycle(robots: list[OnboardAgent], positions: torch.Tensor, targets: torch.Tensor | None = None,
                 covered: torch.Tensor | None = None, goal: torch.Tensor | None = None,
-                informed: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                informed: torch.Tensor | None = None, velocities: torch.Tensor | None = None,
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """One cycle of every robot, the radio delivering each message to its addressee.
 
-    positions [K, 2], targets [T, 2], covered [T], goal [2], informed [K] bool (the world) ->
+    positions [K, 2], targets [T, 2], covered [T], goal [2], informed [K] bool, velocities
+    [K, 2] (the world; velocities for robots behind the shield) ->
     observations [K, obs_dim], actions [K], next inflows [K, *inflow_shape]
     """
     observations, actions = [], []
@@ -167,7 +202,8 @@ def swarm_cycle(robots: list[OnboardAgent], positions: torch.Tensor, targets: to
         knows = goal is not None and bool(informed[i])
         observations.append(robot.observe(neighbours, None if targets is None else targets - positions[i], covered,
                                           goal - positions[i] if knows else None))
-        actions.append(robot.act(observations[-1])[0])
+        sensed = (None, None) if velocities is None else (velocities[i], dict(enumerate(velocities)))
+        actions.append(robot.act(observations[-1], *sensed)[0])
     outboxes = [robot.send() for robot in robots]
     inflows = [robot.receive({j: box[i] for j, box in enumerate(outboxes) if i in box})
                for i, robot in enumerate(robots)]
@@ -179,24 +215,28 @@ def _max_abs(x: torch.Tensor) -> float:
 
 
 def simulate(program: str, *, agents: int, seed: int, checkpoint: str | None = None,
-             max_steps: int | None = None) -> dict:
-    """``agents`` robot loops over the task's environment, optionally against the actor."""
+             max_steps: int | None = None, shield: bool = True, start: str | None = None) -> dict:
+    """``agents`` robot loops over the task's environment (from the start family ``start``,
+    default the task's), optionally against the actor."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
     from swarm_rl import keys
     from swarm_rl.core.records import BinGeometry
+    from swarm_rl.deploy import ConnectivityShield
     from swarm_rl.tasks import make_env
     from swarm_rl.evaluation.policies import load_learned_policy
 
-    robots = [OnboardAgent(program) for _ in range(agents)]
+    robots = [OnboardAgent(program, shield=shield) for _ in range(agents)]
     m = robots[0].meta
     geometry = BinGeometry.from_mapping(m, source=f"{program}.json").as_dict()
     env = make_env(m["task"], num_agents=agents, batch_size=[1], seed=seed, expert_labels=False, **geometry,
-                   **({} if m["eps"] is None else {"eps": m["eps"]}))
+                   **({} if m["eps"] is None else {"eps": m["eps"]}), **({} if start is None else {"start": start}))
     actor = load_learned_policy(checkpoint, env) if checkpoint else None
+    if actor is not None and shield:
+        actor = ConnectivityShield(actor, env)
     td = env.reset()
     result = {"steps": 0, "goal_step": None, "action_mismatch_steps": 0, "max_observation_error": 0.0,
-              "max_inflow_error": 0.0, "max_abs_inflow": 0.0}
+              "max_inflow_error": 0.0, "max_abs_inflow": 0.0, "shield_changes": 0}
     for t in range(1, (max_steps or env.horizon) + 1):
         s = td.get(keys.POSITIONS)[0]  # [K, 2] the world, as the robots' sensors see it
         targets = covered = goal = informed = None
@@ -206,7 +246,9 @@ def simulate(program: str, *, agents: int, seed: int, checkpoint: str | None = N
             covered = ((d * d).sum(-1) < m["eps"] * m["eps"]).any(0)  # [T]
         if keys.GOAL in td.keys(True):  # guided navigation: the informed robots know the goal
             goal, informed = td.get(keys.GOAL)[0], td.get(keys.INFORMED)[0]
-        observations, actions, inflows = swarm_cycle(robots, s, targets, covered, goal, informed)
+        velocities = td.get(keys.VELOCITIES)[0] if shield else None
+        observations, actions, inflows = swarm_cycle(robots, s, targets, covered, goal, informed, velocities)
+        result["shield_changes"] += sum(robot.shield_changed for robot in robots)
         err = _max_abs(observations - td.get(keys.OBSERVATION)[0])
         result["max_observation_error"] = max(result["max_observation_error"], err)
         result["max_abs_inflow"] = max(result["max_abs_inflow"], _max_abs(inflows))
@@ -233,13 +275,15 @@ def main(argv: list[str] | None = None) -> dict | None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the initial state for --simulate")
     parser.add_argument("--checkpoint", help="with --simulate: compare with this checkpoint's TorchRL actor")
     parser.add_argument("--max-steps", type=int, default=None, help="with --simulate (default: the horizon)")
+    parser.add_argument("--start", help="with --simulate: the start family (default: the task's)")
+    parser.add_argument("--no-shield", action="store_true", help="the policy's own action, without the shield")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     if not args.simulate:
-        demo(args.program)
+        demo(args.program, shield=not args.no_shield)
         return None
     result = simulate(args.program, agents=args.agents, seed=args.seed, checkpoint=args.checkpoint,
-                      max_steps=args.max_steps)
+                      max_steps=args.max_steps, shield=not args.no_shield, start=args.start)
     print(json.dumps(result, indent=2))
     return result
 

@@ -131,11 +131,11 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--max-steps", type=int, default=None, help="steps to simulate (default: until done)")
     rd.add_argument("--fps", type=int, default=8)
 
-    ex = sub.add_parser("export", help="export one agent's network (and its metadata) for a robot")
+    ex = sub.add_parser("export", help="export one agent's network, its connectivity shield and their metadata for a robot")
     ex.add_argument("checkpoint", type=Path, help="a learned checkpoint or policy file (.pt)")
     ex.add_argument("--out", type=Path, default=Path("agent.pt2"),
                     help="program file: .pt2 (torch.export), .pt (TorchScript) or .onnx; "
-                         "the metadata goes to <out>.json")
+                         "the shield to <stem>.shield<suffix>, the metadata to <out>.json")
     ex.add_argument("--format", choices=["export", "torchscript", "onnx"],
                     help="default: from the suffix of --out")
 
@@ -251,10 +251,10 @@ def _render(args) -> None:
 
 
 def _export(args) -> None:
-    from swarm_rl.export import export_agent
+    from swarm_rl.export import export_agent, shield_path
 
     program, meta = export_agent(args.checkpoint, args.out, format=args.format)
-    print(f"wrote {program}, {meta}")
+    print(f"wrote {program}, {shield_path(program)} (the connectivity shield), {meta}")
 
 
 def _reproduce(args) -> None:

@@ -1,6 +1,7 @@
 import functools
 import importlib.util
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,8 @@ from swarm_rl import keys
 from swarm_rl.cli import main
 from swarm_rl.core import geometry
 from swarm_rl.tasks import make_env
-from swarm_rl.export import FORMAT, export_agent, metadata_path
+from swarm_rl.deploy import AgentShield
+from swarm_rl.export import FORMAT, export_agent, metadata_path, shield_path
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor
 from swarm_rl.io.checkpoint import build_net, load, policy_payload, save_atomic
 from examples_loader import load_example  # tests/examples_loader.py
@@ -157,14 +159,45 @@ def test_example_bins_equal_the_library_bins():
                            geometry.radial_bins(relative, r_in=0.2, num_sectors=sectors))
 
 
+@pytest.mark.parametrize("shield", [True, False])
 @pytest.mark.parametrize("name", CHECKPOINTS)
-def test_robot_loops_act_like_the_torchrl_actor(exported, name):
-    result = onboard.simulate(str(exported(name, "export")), agents=5, seed=2,
+def test_robot_loops_act_like_the_torchrl_actor(exported, name, shield):
+    result = onboard.simulate(str(exported(name, "export")), agents=5, seed=2, shield=shield,
                               checkpoint=str(ROOT / "checkpoints" / f"{name}.pt"), max_steps=60)
     assert result["goal_step"] is not None  # the swarm reached its goal
     assert result["action_mismatch_steps"] == 0 and result["max_observation_error"] == 0.0
     assert result["max_inflow_error"] < 1e-5
     assert (result["max_abs_inflow"] > 0.1) == (name != "rendezvous_n0")  # messages did flow
+
+
+@pytest.mark.parametrize("format", ["export", "torchscript"])
+def test_exported_shield_reproduces_the_module_on_random_scenes(exported, format):
+    """Random scenes of 0 to 12 neighbours, some near the visibility radius and moving."""
+    program = exported("rendezvous_n25", format)
+    meta = json.loads(metadata_path(program).read_text())
+    assert meta["shield"]["file"] == shield_path(program).name and shield_path(program).is_file()
+    robot_shield = onboard.load_shield(program, meta)
+    module = AgentShield(torch.tensor(meta["action_centres"]), d_lim=meta["d_lim"], **meta["gains"])
+    g = torch.Generator().manual_seed(5)
+    changed = 0
+    for trial in range(200):
+        d = trial % 13
+        angle = 2 * math.pi * torch.rand(d, generator=g)
+        radius = 0.7 + 0.3 * torch.rand(d, generator=g)
+        offsets = torch.stack([radius * angle.cos(), radius * angle.sin()], dim=-1)
+        velocities = 0.8 * (2 * torch.rand(d, 2, generator=g) - 1)
+        inputs = (torch.rand(9, generator=g), 0.8 * (2 * torch.rand(2, generator=g) - 1), offsets, velocities,
+                  torch.rand(d, generator=g) < 0.9)
+        expected = module(*inputs)
+        assert torch.equal(robot_shield(*inputs), expected), trial
+        changed += int(expected != inputs[0].argmax())
+    assert changed > 10  # the scenes do make the shield act
+
+
+def test_robot_loops_behind_the_shield_keep_a_line_connected_like_the_torchrl_shield(exported):
+    result = onboard.simulate(str(exported("rendezvous_n25", "export")), agents=20, seed=3, start="line",
+                              checkpoint=str(ROOT / "checkpoints" / "rendezvous_n25.pt"), max_steps=60)
+    assert result["shield_changes"] > 0 and result["action_mismatch_steps"] == 0
 
 
 def test_robot_loops_sum_their_inflow_and_hear_themselves_like_the_actor(tmp_path):

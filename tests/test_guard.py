@@ -14,9 +14,9 @@ from swarm_rl.core.neighbours import neighbour_view
 from swarm_rl.envs import ParticleAssignmentEnv, RendezvousEnv
 from swarm_rl.evaluation import evaluate
 from swarm_rl.evaluation.policies import resolve_policy
-from swarm_rl.experts.guard import Guard, assignment_guard, hold_action, rendezvous_guard
+from swarm_rl.deploy.guard import Guard, assignment_guard, hold_action, rendezvous_guard
 from swarm_rl.experts.laws import circumcenter_law
-from swarm_rl.experts.shield import ConnectivityShield
+from swarm_rl.deploy.shield import ConnectivityShield
 from swarm_rl.tasks import make_env
 
 EPS_RV, EPS_PA, D_LIM = 0.7, 0.35, 1.0

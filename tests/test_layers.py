@@ -69,10 +69,12 @@ def test_the_layers_sit_where_they_should():
     graph = import_graph()
     assert not graph.get("core"), f"swarm_rl.core imports {sorted(graph['core'])}: it must import nothing of swarm_rl"
     assert graph["experts"] <= {"core", "keys"}
-    assert graph["tasks"] <= {"core", "envs", "experts", "keys"}, "the task records sit on envs and experts"
+    assert graph["tasks"] <= {"core", "envs", "experts", "deploy", "keys"}, "the task records sit on envs and experts"
+    assert graph["deploy"] <= {"core", "experts", "keys"}, "the wrappers a robot runs sit on the maths and the laws"
+    assert "deploy" in graph["evaluation"] and "deploy" in graph["export"], "evaluation and export use the wrappers"
     for low in ("envs", "experts", "modules", "core", "io"):
         assert "tasks" not in graph.get(low, set()), f"{low} imports the task registry, which sits above it"
-    for low in ("envs", "experts", "modules", "core", "io"):
+    for low in ("envs", "experts", "modules", "core", "io", "deploy"):
         assert not graph.get(low, set()) & {"trainers", "evaluation", "reproduce", "cli", "sweep"}, low
     assert "io" in graph["evaluation"] and "trainers" not in graph["evaluation"]
 

@@ -14,7 +14,9 @@ from swarm_rl import keys
 from swarm_rl.envs import RendezvousEnv
 from swarm_rl.evaluation import evaluate
 from swarm_rl.evaluation.policies import resolve_policy
-from swarm_rl.experts.shield import ConnectivityShield, braking_points, link_keeping_actions
+from swarm_rl.deploy import ConnectivityShield
+from swarm_rl.core.links import agent_link_keeping_actions, braking_points, link_keeping_actions, nearest_allowed
+from swarm_rl.core.neighbours import neighbour_view
 
 PARAMS = {"d_lim": 1.0, "dt": 0.1, "kp": 4.0, "kd": 3.0, "u_max": 3.0}
 
@@ -226,7 +228,7 @@ def _pair_env(monkeypatch, sparse=False):
 @pytest.mark.parametrize("sparse", [False, True], ids=["dense", "sparse"])
 def test_the_wrapper_counters_see_a_shield_that_must_correct_and_one_that_must_not(monkeypatch, sparse):
     from swarm_rl.evaluation import run_episodes
-    from swarm_rl.experts.shield import ConnectivityShield
+    from swarm_rl.deploy.shield import ConnectivityShield
     from swarm_rl.tasks import make_guard
 
     env = _pair_env(monkeypatch, sparse)
@@ -255,3 +257,51 @@ def test_evaluate_reports_the_wrapper_shares_and_the_lost_links():
 
     table = format_table(rows)
     assert "| shield % | guard % | lost links |" in table and "| - | - |" in table
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+def test_one_agents_filter_equals_the_swarms_exactly(sparse):
+    """What one robot computes from its neighbours' offsets and velocities is, agent by
+    agent, the batched filter's answer on a moving swarm."""
+    env = RendezvousEnv(num_agents=30, batch_size=[4], seed=2, start="line", neighbours="sparse" if sparse else "dense")
+    td = env.reset()
+    policy = RandomPolicy(env.num_bins, seed=4)
+    centres, params = env.action_centres, {"d_lim": env.d_lim, **env.gains.as_dict()}
+    for _ in range(12):
+        td = step_mdp(env.step(policy(td)), keep_other=True)
+    s, v = td.get(keys.POSITIONS), td.get(keys.VELOCITIES)
+    graph = td.get(keys.NEIGHBOURS if sparse else keys.ADJACENCY)
+    allowed = link_keeping_actions(s, v, graph, centres, **params)
+    assert not allowed.all()  # the random swarm has links to keep
+    lists = neighbour_view(s, **env.geometry.as_dict()).neighbours  # [B, K, D] padded with K
+    seen = lists < env.num_agents
+    index = lists.clamp(max=env.num_agents - 1)
+    gather = lambda x: torch.stack([x[b][index[b]] for b in range(len(x))])  # [B, K, D, 2]
+    offsets = gather(s) - s.unsqueeze(-2)
+    one = agent_link_keeping_actions(v, offsets, gather(v), seen, centres, **params)
+    assert torch.equal(one, allowed)
+
+
+def test_shielded_labels_are_the_experts_filtered_on_both_layouts():
+    envs = [RendezvousEnv(num_agents=40, batch_size=[3], seed=6, start="line", neighbours=layout, **flags)
+            for layout in ("dense", "sparse") for flags in ({}, {"shield_labels": True})]
+    tds = [env.reset() for env in envs]
+    replaced = 0
+    for _ in range(15):
+        action = tds[0].get(keys.EXPERT_ACTION)  # every env driven by the plain expert
+        for td in tds:
+            td.set(keys.ACTION, action)
+        tds = [step_mdp(env.step(td), keep_other=True) for env, td in zip(envs, tds)]
+        plain, shielded = tds[0].get(keys.EXPERT_ACTION), tds[1].get(keys.EXPERT_ACTION)
+        td = tds[0]
+        allowed = link_keeping_actions(td.get(keys.POSITIONS), td.get(keys.VELOCITIES), td.get(keys.ADJACENCY),
+                                       envs[0].action_centres, d_lim=envs[0].d_lim, **envs[0].gains.as_dict())
+        assert torch.equal(shielded, nearest_allowed(plain, allowed, envs[0].action_centres))
+        assert torch.equal(tds[2].get(keys.EXPERT_ACTION), plain) and torch.equal(tds[3].get(keys.EXPERT_ACTION), shielded)
+        replaced += int((plain != shielded).sum())
+    assert replaced > 0
+
+
+def test_shield_labels_must_be_a_flag():
+    with pytest.raises(ValueError, match="shield_labels"):
+        RendezvousEnv(num_agents=5, shield_labels="yes")

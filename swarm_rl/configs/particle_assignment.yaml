@@ -33,7 +33,7 @@ eval:
   agents: [10]
   final_agents: [2, 5, 10, 15, 20]
   baselines: [centralized]
-  # the final table also runs guard:learned (swarm_rl/experts/guard.py): a holding agent that
+  # the final table also runs guard:learned (swarm_rl/deploy/guard.py): a holding agent that
   # sees an uncovered target heads for it where it is the one to go (a free agent: no free
   # agent it sees is nearer; the nearest agent on a target: nobody it sees is nearer and no
   # free agent it sees sees it), the nearest agent on each target stays while it sees no

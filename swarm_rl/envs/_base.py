@@ -29,6 +29,7 @@ from swarm_rl.core.dynamics import clip_norm, double_integrator, pd_control
 from swarm_rl.core.geometry import is_connected
 from swarm_rl.core.records import BinGeometry, Gains
 from swarm_rl.core.neighbours import is_connected_lists, widen_lists
+from swarm_rl.core.links import link_keeping_actions, nearest_allowed
 
 NEIGHBOUR_LAYOUTS = ("dense", "sparse", "auto")
 AUTO_SPARSE_FROM = 200  # "auto": the sparse layout from this many agents on (benchmarks/env_throughput.py)
@@ -54,6 +55,10 @@ class SwarmEnv(EnvBase):
         step_penalty: reward ``-step_penalty`` for every step after which the goal does
             not hold (default 1; the tasks add their own terms, :mod:`swarm_rl.envs.rewards`).
         expert_labels: emit the centralized expert's action at every step.
+        shield_labels: filter those labels through the connectivity shield
+            (:func:`~swarm_rl.core.links.link_keeping_actions`): a label that could break
+            a visibility link becomes the allowed action nearest it, so a policy that
+            imitates them learns to keep the swarm's links itself.
         max_resample: rounds of rejection sampling before a reset gives up.
         neighbours: how the graph is computed and emitted. ``"dense"``: ``adjacency`` and
             ``neighbour_bins`` as ``[K, K]`` tensors (``K^2`` time and memory);
@@ -94,6 +99,7 @@ class SwarmEnv(EnvBase):
         horizon: int = 500,
         step_penalty: float = 1.0,
         expert_labels: bool = True,
+        shield_labels: bool = False,
         max_resample: int = 1000,
         goal_hold: int = 0,
         neighbours: str = "auto",
@@ -120,6 +126,9 @@ class SwarmEnv(EnvBase):
         self.disc_radius = checks.positive("disc_radius", disc_radius)
         self.horizon = horizon
         self.expert_labels = bool(expert_labels)
+        if not isinstance(shield_labels, bool):
+            raise ValueError(f"shield_labels must be true or false, got {shield_labels!r}")
+        self.shield_labels = shield_labels
         self.max_resample = max_resample
         self.action_centres = self.geometry.action_centres(self.device)
         self._make_specs()
@@ -417,4 +426,12 @@ class SwarmEnv(EnvBase):
             graph = agents[graph[0]]
             for key, value in self._expert_entries(state, failed, previous, graph).items():
                 out.set(key, value)
+            if self.shield_labels:
+                out.set(keys.EXPERT_ACTION, self._shielded(out.get(keys.EXPERT_ACTION), state, graph))
         return out
+
+    def _shielded(self, action: torch.Tensor, state: TensorDict, graph: torch.Tensor) -> torch.Tensor:
+        """The labels [n, K] with every action that could break a visibility link replaced."""
+        allowed = link_keeping_actions(state["positions"], state["velocities"], graph, self.action_centres,
+                                       d_lim=self.d_lim, **self.gains.as_dict())
+        return nearest_allowed(action, allowed, self.action_centres)

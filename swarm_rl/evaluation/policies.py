@@ -28,9 +28,9 @@ GUARD_PREFIX = "guard:"
 def resolve_policy(name: str, env, *, channel=None, named=None):
     """``centralized``/``circumcenter``/``averaging`` or a path to a ``.pt`` checkpoint
     (whose messages go through ``channel``; the laws send none). ``shield:NAME`` is policy
-    ``NAME`` behind the connectivity shield (:mod:`swarm_rl.experts.shield`), which
+    ``NAME`` behind the connectivity shield (:mod:`swarm_rl.deploy.shield`), which
     replaces every action that could break a visibility link; ``guard:NAME`` behind the
-    task's guard (:mod:`swarm_rl.experts.guard`), which replaces an action where the
+    task's guard (:mod:`swarm_rl.deploy.guard`), which replaces an action where the
     agent's own view shows it wrong (a "hold" with work in sight); both: ``shield:guard:NAME``
     (the shield outermost, so it filters the guard's actions too). ``named``: further names,
     ``{name: factory(env, channel) -> policy}`` (a trainer's ``"learned"``)."""
@@ -49,7 +49,7 @@ def resolve_policy(name: str, env, *, channel=None, named=None):
     if guard:
         policy = make_guard(policy, env)
     if shield:
-        from swarm_rl.experts.shield import ConnectivityShield
+        from swarm_rl.deploy.shield import ConnectivityShield
 
         policy = ConnectivityShield(policy, env)
     return policy

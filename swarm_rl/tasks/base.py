@@ -67,7 +67,7 @@ class Task:
         env: the environment class.
         expert: the centralized expert (policy name ``"centralized"``, the training labels).
         baselines: further named control laws (distributed baselines).
-        guard: the guard law (:mod:`swarm_rl.experts.guard`): ``law(*in_keys, centres,
+        guard: the guard law (:mod:`swarm_rl.deploy.guard`): ``law(*in_keys, centres,
             action=..., eps=env.eps, **params)`` -> [*B, K], the policy's ``action`` except
             where the agent's own view shows it wrong; ``None``: the task has no guard
             (``guard:NAME`` is refused).

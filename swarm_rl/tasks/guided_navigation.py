@@ -14,7 +14,7 @@ along, which the paper's tasks are not.
 
 Expert (centralized, knows the goal for every agent): every agent takes the action whose
 waypoint is nearest the goal's offset among the actions that keep every protected
-visibility link (:func:`~swarm_rl.experts.shield.link_keeping_actions`: the connectivity
+visibility link (:func:`~swarm_rl.core.links.link_keeping_actions`: the connectivity
 shield's rule, so the expert never splits the swarm; "hold" is always allowed). Heading for
 one point contracts the swarm, so the rule rarely binds; it slows an agent where it would
 otherwise outrun a neighbour.
@@ -40,7 +40,7 @@ from swarm_rl.envs._base import SwarmEnv
 from swarm_rl.envs.checks import non_negative, positive
 from swarm_rl.envs.starts import check_patch_of, check_start, sample_swarm
 from swarm_rl.experts.laws import averaging_law, local_view, seen_values
-from swarm_rl.experts.shield import link_keeping_actions
+from swarm_rl.core.links import link_keeping_actions
 from swarm_rl.tasks.base import CONFIG_DIR, LawSpec, Task
 
 GAINS = ("d_lim", "dt", "kp", "kd", "u_max")  # what the expert's link rule needs of the env's records

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from swarm_rl import keys
 from swarm_rl.envs.particle_assignment import ParticleAssignmentEnv
-from swarm_rl.experts.guard import assignment_guard
+from swarm_rl.deploy.guard import assignment_guard
 from swarm_rl.experts.laws import assignment_expert
 from swarm_rl.tasks.base import CONFIG_DIR, LawSpec, Task
 

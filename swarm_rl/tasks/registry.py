@@ -16,7 +16,7 @@ from importlib.metadata import entry_points
 
 from swarm_rl import keys
 from swarm_rl.envs import SwarmEnv
-from swarm_rl.experts.guard import Guard
+from swarm_rl.deploy.guard import Guard
 from swarm_rl.experts.policies import LawPolicy
 from swarm_rl.tasks.base import LawSpec, Task
 
@@ -103,7 +103,7 @@ def make_policy(name: str, env) -> LawPolicy:
 
 
 def guard_law(task: str) -> LawSpec:
-    """The guard law of a registered task (:mod:`swarm_rl.experts.guard`); a ValueError
+    """The guard law of a registered task (:mod:`swarm_rl.deploy.guard`); a ValueError
     naming the tasks that have one for a task without."""
     spec = get_task(task).guard
     if spec is None:

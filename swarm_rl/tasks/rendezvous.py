@@ -5,7 +5,7 @@ from __future__ import annotations
 from swarm_rl import keys
 from swarm_rl.core.geometry import farthest_pair
 from swarm_rl.envs.rendezvous import RendezvousEnv
-from swarm_rl.experts.guard import rendezvous_guard
+from swarm_rl.deploy.guard import rendezvous_guard
 from swarm_rl.experts.laws import averaging_law, circumcenter_law, rendezvous_expert
 from swarm_rl.tasks.base import CONFIG_DIR, LawSpec, Task
 

@@ -137,10 +137,10 @@ class EvalSection:
     # rows are those of 1, bit for bit (the periodic evaluations always run in-process)
     workers: Any = "auto"
     # the final table also runs the learned policy behind the connectivity shield
-    # ("shield:learned", swarm_rl/experts/shield.py: no visibility link of the start breaks)
+    # ("shield:learned", swarm_rl/deploy/shield.py: no visibility link of the start breaks)
     shield: bool = False
     # ... and behind the task's guard ("guard:learned", or "shield:guard:learned" with
-    # shield; swarm_rl/experts/guard.py: no agent holds where its own view shows work left)
+    # shield; swarm_rl/deploy/guard.py: no agent holds where its own view shows work left)
     guard: bool = False
 
 
@@ -250,7 +250,7 @@ def _check(cfg: DictConfig) -> None:
     need(cfg.eval.workers == "auto" or (type(cfg.eval.workers) is int and cfg.eval.workers >= 1), "eval.workers",
          "must be 'auto' or an integer >= 1")
     need(not cfg.eval.guard or get_task(cfg.task).guard is not None, "eval.guard",
-         f"must be false: the {cfg.task} task has no guard law (swarm_rl/experts/guard.py)")
+         f"must be false: the {cfg.task} task has no guard law (swarm_rl/deploy/guard.py)")
     need(cfg.logger.backend in ("csv", "tensorboard", "none"), "logger.backend",
          "must be 'csv', 'tensorboard' or 'none'")
     need(cfg.logger.checkpoint_interval >= 1, "logger.checkpoint_interval", "must be >= 1")
