@@ -24,7 +24,9 @@ from swarm_rl import keys
 from swarm_rl.modules.channel import MessageChannel
 from swarm_rl.modules.routing import route
 
-AGGREGATES = {"sum": "sum", "concat": "mean"}  # how the inflow enters the net -> route's reduce
+# the aggregation of a model -> how route() reduces the messages filed in one bin
+BIN_REDUCE = {"sum": "sum", "concat": "mean"}
+AGGREGATES = tuple(BIN_REDUCE)
 INPUT_NORMS = ("normalized", "raw")
 
 
@@ -58,7 +60,7 @@ class DistributedPolicyNet(nn.Module):
     ):
         super().__init__()
         if aggregate not in AGGREGATES:
-            raise ValueError(f"aggregate must be one of {sorted(AGGREGATES)}, got {aggregate!r}")
+            raise ValueError(f"aggregate must be one of {AGGREGATES}, got {aggregate!r}")
         if input_norm not in INPUT_NORMS:
             raise ValueError(f"input_norm must be one of {INPUT_NORMS}, got {input_norm!r}")
         if obs_dim % num_bins:
@@ -124,7 +126,7 @@ class DistributedPolicyNet(nn.Module):
         optional; without them the messages go through :func:`route` unchanged.
         """
         logits, outflow = self(observation, inflow)
-        reduce = AGGREGATES[self.aggregate]
+        reduce = BIN_REDUCE[self.aggregate]
         if channel is None and silent is None:
             return logits, route(outflow, neighbour_bins, neighbours=neighbours, reduce=reduce,
                                  self_messages=self.self_messages)

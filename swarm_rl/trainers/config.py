@@ -19,7 +19,8 @@ from omegaconf.errors import OmegaConfBaseException
 from swarm_rl.devices import check_device
 from swarm_rl.envs.starts import START_OPTIONS
 from swarm_rl.tasks import get_task, task_names
-from swarm_rl.trainers.collect import EXPLORATIONS
+from swarm_rl.modules.policy import AGGREGATES, INPUT_NORMS
+from swarm_rl.trainers.collect import BACKENDS, EXPLORATIONS
 
 STAGES = ("imitation", "finetune")
 LR_SCHEDULES = ("constant", "cosine")
@@ -204,8 +205,8 @@ def _check(cfg: DictConfig) -> None:
     need(cfg.env.start in START_OPTIONS, "env.start", f"must be one of {', '.join(START_OPTIONS)}")
     need(cfg.env.start == "disc" or starts, "env.start", f"must be 'disc': the {cfg.task} task has no start families")
     need(cfg.env.goal_hold >= 0, "env.goal_hold", "must be >= 0")
-    need(cfg.model.aggregate in ("sum", "concat"), "model.aggregate", "must be 'sum' or 'concat'")
-    need(cfg.model.input_norm in ("normalized", "raw"), "model.input_norm", "must be 'normalized' or 'raw'")
+    need(cfg.model.aggregate in AGGREGATES, "model.aggregate", f"must be one of {', '.join(AGGREGATES)}")
+    need(cfg.model.input_norm in INPUT_NORMS, "model.input_norm", f"must be one of {', '.join(INPUT_NORMS)}")
     need(len(cfg.model.hidden) >= 1 and all(isinstance(h, int) and h >= 1 for h in cfg.model.hidden),
          "model.hidden", "must be a non-empty list of positive integers")
     need(cfg.loss.segment_length >= 1, "loss.segment_length", "must be >= 1")
@@ -221,7 +222,7 @@ def _check(cfg: DictConfig) -> None:
     workers = cfg.collector.workers
     need(workers == "auto" or (type(workers) is int and 1 <= workers <= cfg.env.num_envs), "collector.workers",
          f"must be 'auto' or an integer in [1, env.num_envs = {cfg.env.num_envs}]")
-    need(cfg.collector.backend in ("local", "ray"), "collector.backend", "must be 'local' or 'ray'")
+    need(cfg.collector.backend in BACKENDS, "collector.backend", f"must be one of {', '.join(BACKENDS)}")
     need(cfg.collector.backend == "local" or cfg.env.num_envs % (1 if workers == "auto" else workers) == 0,
          "collector.workers", f"must divide env.num_envs ({cfg.env.num_envs}) with collector.backend=ray")
     need(not (cfg.collector.prefetch and cfg.collector.backend == "ray"), "collector.prefetch",
