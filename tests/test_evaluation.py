@@ -200,13 +200,13 @@ def test_particle_assignment_holds_on_its_own_goal():
 @pytest.mark.slow
 def test_evaluate_on_two_workers_gives_the_serial_rows_bit_for_bit():
     from swarm_rl.modules.policy import DistributedPolicyNet
-    from swarm_rl.trainers.loop import LearnedOrNamed
+    from swarm_rl.trainers.loop import PolicyByName
     from swarm_rl.transforms import Faults
 
     torch.manual_seed(0)
     net = DistributedPolicyNet(obs_dim=9, num_bins=9, comm_size=3, hidden=[8])  # picklable policy factory
     common = dict(task="rendezvous", policies=["centralized", "learned", "checkpoints/rendezvous_n25.pt"],
-                  agents=[4, 7], trials=3, seed=5, env_kwargs={"horizon": 40}, make_policy=LearnedOrNamed(net),
+                  agents=[4, 7], trials=3, seed=5, env_kwargs={"horizon": 40}, make_policy=PolicyByName(net),
                   deterministic=False,
                   faults=Faults(message_dropout=0.3), hold_steps=4, progress=False)
     serial = evaluate(**common)

@@ -9,7 +9,7 @@ from swarm_rl.envs import ParticleAssignmentEnv, RendezvousEnv
 from swarm_rl.evaluation.policies import load_learned_policy
 from swarm_rl.io import checkpoint as ckpt
 from swarm_rl.trainers import run as run_module
-from swarm_rl.trainers.config import load_config, training_starts
+from swarm_rl.trainers.config import load_config, training_env_options
 from swarm_rl.trainers.dagger import train
 
 TINY = [
@@ -120,9 +120,9 @@ def test_patch_starts_change_training_but_not_the_evaluation_states(tmp_path):
 
 
 def test_disc_configs_pass_no_start_and_others_pass_theirs():
-    assert training_starts(load_config([])) == {"patch_of": 100, "goal_hold": 20}
-    assert training_starts(load_config(["env.patch_of=0", "env.goal_hold=0"])) == {}
-    assert training_starts(load_config(["env.start=mixed"])) == {"patch_of": 100, "start": "mixed", "goal_hold": 20}
+    assert training_env_options(load_config([])) == {"patch_of": 100, "goal_hold": 20}
+    assert training_env_options(load_config(["env.patch_of=0", "env.goal_hold=0"])) == {}
+    assert training_env_options(load_config(["env.start=mixed"])) == {"patch_of": 100, "start": "mixed", "goal_hold": 20}
 
 
 @pytest.mark.parametrize(("overrides", "rule"), [

@@ -289,10 +289,10 @@ def load_config(overrides: list[str] | None = None, *, base: dict | None = None)
     return cfg
 
 
-def training_starts(cfg: DictConfig) -> dict:
-    """Environment arguments that only training uses (``env.patch_of``, ``env.start``,
-    ``env.goal_hold``), each only where it differs from the default (so that older
-    configs build the env as before)."""
+def training_env_options(cfg: DictConfig) -> dict:
+    """The options of the training env that evaluation envs do not take (``env.patch_of``,
+    ``env.start``, ``env.goal_hold``), each only where it differs from the default (so that
+    older configs build the env as before)."""
     starts = {"patch_of": cfg.env.patch_of} if cfg.env.patch_of else {}
     if cfg.env.start != "disc":
         starts["start"] = cfg.env.start

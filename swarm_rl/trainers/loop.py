@@ -15,10 +15,11 @@ from swarm_rl.evaluation.policies import resolve_policy
 
 
 @dataclass(frozen=True)
-class LearnedOrNamed:
-    """``make_policy`` of a run's evaluations: ``"learned"`` is ``net`` (most likely action),
-    any other name a law or a checkpoint (an object, so that it pickles for ``evaluate``'s
-    workers)."""
+class PolicyByName:
+    """``make_policy`` of a run's evaluations: builds the policy a name in ``eval.baselines``
+    or a final-table row stands for, ``"learned"`` being the run's ``net`` (most likely action)
+    and any other name a law or a checkpoint (an object, so that it pickles for
+    ``evaluate``'s workers)."""
 
     net: torch.nn.Module
 

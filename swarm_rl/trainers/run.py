@@ -34,8 +34,8 @@ from swarm_rl.evaluation.policies import GUARD_PREFIX, SHIELD_PREFIX
 from swarm_rl.io import checkpoint as ckpt
 from swarm_rl.tasks import make_env
 from swarm_rl.trainers.collect import make_collection, resolve_workers
-from swarm_rl.trainers.config import training_params, training_starts
-from swarm_rl.trainers.loop import LearnedOrNamed, eval_metrics, log_metrics, make_logger, resident_mib
+from swarm_rl.trainers.config import training_params, training_env_options
+from swarm_rl.trainers.loop import PolicyByName, eval_metrics, log_metrics, make_logger, resident_mib
 
 
 @dataclass
@@ -66,7 +66,7 @@ class Run:
         torch.manual_seed(cfg.seed)
         workers = resolve_workers(cfg.collector.workers, num_envs=cfg.env.num_envs,
                                   resumed=state.get("workers", 1) if state is not None else None)
-        env_kwargs = {"expert_labels": expert_labels, **training_starts(cfg), **training_params(cfg)}
+        env_kwargs = {"expert_labels": expert_labels, **training_env_options(cfg), **training_params(cfg)}
         env = make_env(cfg.task, num_agents=cfg.env.num_agents, batch_size=[cfg.env.num_envs], seed=cfg.seed,
                        device=device, **env_kwargs)
         return cls(cfg=cfg, device=device, out_dir=out_dir, state=state, workers=workers, env_kwargs=env_kwargs,
@@ -115,7 +115,7 @@ class Run:
         cfg = self.cfg
         self.net.eval()
         rows = evaluate(task=cfg.task, policies=policies, agents=agents, trials=trials, seed=cfg.eval.seed,
-                        env_kwargs=OmegaConf.to_container(cfg.env.params), make_policy=LearnedOrNamed(self.net),
+                        env_kwargs=OmegaConf.to_container(cfg.env.params), make_policy=PolicyByName(self.net),
                         workers=workers, device=cfg.device, progress=False)
         self.net.train()
         return rows
