@@ -8,7 +8,10 @@ robot runs the same program; one cycle of robot ``i`` is
    in a frame whose x axis all robots share, e.g. from a compass), kept within ``d_lim``,
    each put in a radial bin (bin 0: closer than ``r_in``; bin ``1 + k``: ring sector ``k``,
    centred on the angle ``k * 360 / num_sectors`` degrees); the observation is the count
-   per bin (particle assignment: then covered and uncovered targets per bin, ``3P``);
+   per bin (particle assignment: then covered and uncovered targets per bin, ``3P``), then
+   the further blocks the policy was trained with (``agent_ranges``: per bin, the distance
+   of the farthest neighbour in it, in steps of ``d_lim / 16`` rounded up; ``previous_action``:
+   the robot's own last action, one-hot);
 2. **act**: the program maps (observation, inflow) to the probabilities of the ``P``
    actions and the outflow ``[P, n]``; the robot takes the most likely action, a waypoint
    at ``action_centres[action]`` from its position (action 0 holds). Behind the
@@ -43,6 +46,8 @@ import math
 from pathlib import Path
 
 import torch
+
+RANGE_STEPS = 16  # the agent_ranges block's steps per d_lim (swarm_rl.core.blocks.RANGE_STEPS)
 
 
 def load_program(path: str | Path, kind: str) -> torch.nn.Module:
@@ -93,6 +98,7 @@ class OnboardAgent:
         self.offsets = torch.zeros(0, 2)  # their relative positions, by id
         self.outflow = torch.zeros(self.p, self.n)
         self.shield_changed = False  # did the shield replace the last action?
+        self.previous = 0  # the last action taken ("hold" before the first)
 
     def _binned(self, relative: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """relative [M, 2] -> visible [M] bool, bins [M] int64"""
@@ -118,13 +124,20 @@ class OnboardAgent:
             elif block in ("covered_targets", "uncovered_targets"):
                 group = covered if block == "covered_targets" else ~covered
                 blocks.append(torch.bincount(target_bins[seen & group], minlength=self.p))
+            elif block == "agent_ranges":  # farthest visible neighbour per bin, in d_lim / 16 steps
+                distance = (relative[visible] * relative[visible]).sum(-1).sqrt()
+                steps = torch.ceil(distance * RANGE_STEPS / self.d_lim).clamp(1, RANGE_STEPS)
+                blocks.append(torch.zeros(self.p + 1).scatter_reduce(0, bins[visible], steps, "amax")[: self.p])
+            elif block == "previous_action":
+                blocks.append(torch.nn.functional.one_hot(torch.tensor(self.previous), self.p))
             elif block == "goal":  # the goal's bin at any distance, one-hot; zeros when unknown
                 one_hot = torch.zeros(self.p, dtype=torch.int64)
                 if goal is not None:
                     one_hot[radial_bins(goal.view(1, 2), r_in=self.meta["r_in"], num_sectors=self.meta["num_sectors"])] = 1
                 blocks.append(one_hot)
             else:
-                raise ValueError(f"this example builds the blocks agents, covered_targets, uncovered_targets and goal; "
+                raise ValueError(f"this example builds the blocks agents, covered_targets, uncovered_targets, goal, "
+                                 f"agent_ranges and previous_action; "
                                  f"the program's task {self.meta['task']!r} observes {block!r}")
         return torch.cat(blocks).float()
 
@@ -149,6 +162,7 @@ class OnboardAgent:
             shielded = int(self.shield(probs, velocity, self.offsets, neighbour_velocities,
                                        torch.ones(len(seen), dtype=torch.bool)))
             self.shield_changed, action = shielded != action, shielded
+        self.previous = action
         return action, self.centres[action]
 
     def send(self) -> dict[int, torch.Tensor]:
@@ -230,7 +244,8 @@ def simulate(program: str, *, agents: int, seed: int, checkpoint: str | None = N
     m = robots[0].meta
     geometry = BinGeometry.from_mapping(m, source=f"{program}.json").as_dict()
     env = make_env(m["task"], num_agents=agents, batch_size=[1], seed=seed, expert_labels=False, **geometry,
-                   **({} if m["eps"] is None else {"eps": m["eps"]}), **({} if start is None else {"start": start}))
+                   **({} if m["eps"] is None else {"eps": m["eps"]}), **({} if start is None else {"start": start}),
+                   observe=m.get("observe", []))
     actor = load_learned_policy(checkpoint, env) if checkpoint else None
     if actor is not None and shield:
         actor = ConnectivityShield(actor, env)

@@ -10,7 +10,9 @@ binning geometry (from ``agent.pt2.json``). Each cycle, every live agent
    (``neighbour_bins``: agent ``j`` in bin ``b``, ``P`` when unseen) from its PettingZoo
    observation: the env has done the robot's sensing;
 2. acts: the program of ``examples/onboard_agent.py`` maps (counts, inflow) to the action
-   probabilities and the outflow; the agent takes the most likely action;
+   probabilities and the outflow; the agent takes the most likely action (the policy
+   alone: a PettingZoo observation holds no neighbour velocities, which the connectivity
+   shield of ``onboard_agent.py`` needs);
 3. sends to every visible neighbour the outflow row of that neighbour's bin, which this
    script delivers;
 4. receives: the messages averaged per bin are its inflow of the next cycle.
@@ -53,10 +55,10 @@ def exchange(robots: dict[str, OnboardAgent], ids: dict[str, int]) -> None:
 
 def run(program: str, *, agents: int, seed: int, max_steps: int | None = None) -> dict:
     """One episode of ``agents`` program copies -> {"steps", "goal_step", "actions" [T, K]}."""
-    robots = {f"agent_{j}": OnboardAgent(program) for j in range(agents)}
+    robots = {f"agent_{j}": OnboardAgent(program, shield=False) for j in range(agents)}
     m = next(iter(robots.values())).meta
     env = parallel_env(task=m["task"], num_agents=agents, d_lim=m["d_lim"], r_in=m["r_in"],
-                       num_sectors=m["num_sectors"], eps=m["eps"])
+                       num_sectors=m["num_sectors"], eps=m["eps"], observe=m.get("observe", []))
     ids = {agent: j for j, agent in enumerate(env.possible_agents)}
     observations, _ = env.reset(seed=seed)
     history, goal_step = [], None

@@ -234,10 +234,11 @@ def _render(args) -> None:
     from swarm_rl.tasks import make_env
     from swarm_rl.evaluation import run_episodes
     from swarm_rl.evaluation.render import save_animation, save_frames
-    from swarm_rl.evaluation.policies import resolve_policy
+    from swarm_rl.evaluation.policies import policy_observation, resolve_policy
 
+    options = env_options(args.task, args.env)
     env = make_env(args.task, num_agents=args.agents, batch_size=[1], seed=args.seed,
-                   expert_labels=False, **env_options(args.task, args.env))
+                   expert_labels=False, **policy_observation([args.policy], options), **options)
     policy = resolve_policy(args.policy, env)
     episodes = run_episodes(env, policy, max_steps=args.max_steps, record=True)
     frames = episodes.frames

@@ -93,14 +93,16 @@ def agent_metadata(payload: dict, net: DistributedPolicyNet, *, format: str, pro
     env_config = (payload.get("config") or {}).get("env", {})
     params = dict(env_config.get("params", {}))
     k = env_config.get("num_agents", 10)  # the training size: it fits every option the run used
+    observe = ckpt.observed_blocks(payload)
     env = make_env(task.name, num_agents=k if isinstance(k, int) else 10, batch_size=[1], seed=0,
-                   expert_labels=False, **{**params, **geometry})
+                   expert_labels=False, **{**params, **geometry, "observe": observe})
     meta = {
         "format": FORMAT,
         "program": {"file": program.name, "format": format},
         "task": payload["task"],
         "obs_dim": net.obs_dim,
-        "observation_blocks": list(task.observation_blocks),
+        "observation_blocks": [*task.observation_blocks, *observe],
+        "observe": observe,
         "num_bins": net.num_bins,
         "comm_size": net.comm_size,
         "aggregate": net.aggregate,

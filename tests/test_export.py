@@ -217,3 +217,41 @@ def test_example_demo_prints_one_cycle(exported, capsys):
     onboard.main([str(exported("particle_assignment_n25", "torchscript"))])
     out = capsys.readouterr().out
     assert "task particle_assignment" in out and "waypoint" in out and "robot 3 is beyond" in out
+
+
+def _untrained_checkpoint(tmp_path, observe):
+    from swarm_rl.io.checkpoint import env_params
+
+    env = make_env("rendezvous", num_agents=5, batch_size=[1], observe=observe)
+    torch.manual_seed(1)
+    net = DistributedPolicyNet(obs_dim=env.observation_dim, num_bins=9, comm_size=4, aggregate="concat",
+                               block_scales=env.observation_scales)
+    name = "_".join(observe) or "counts"
+    return save_atomic(policy_payload(task="rendezvous", net=net, env_params=env_params(env), config=None),
+                       tmp_path / f"{name}.pt")
+
+
+def test_robot_loops_build_the_further_observation_blocks_like_the_env(tmp_path):
+    checkpoint = _untrained_checkpoint(tmp_path, ["agent_ranges", "previous_action"])
+    program, meta_path = export_agent(checkpoint, tmp_path / "blocks.pt2")
+    meta = json.loads(meta_path.read_text())
+    assert meta["observation_blocks"] == ["agents", "agent_ranges", "previous_action"]
+    assert meta["observe"] == ["agent_ranges", "previous_action"]
+    result = onboard.simulate(str(program), agents=8, seed=3, checkpoint=str(checkpoint), max_steps=25, start="line")
+    assert result["steps"] >= 10 and result["action_mismatch_steps"] == 0
+    assert result["max_observation_error"] == 0.0
+
+
+def test_evaluate_builds_the_env_a_checkpoint_observes_and_refuses_a_mix(tmp_path):
+    from swarm_rl.evaluation import evaluate
+
+    blocks = _untrained_checkpoint(tmp_path, ["agent_ranges"])
+    plain = _untrained_checkpoint(tmp_path, [])
+    rows = evaluate(task="rendezvous", policies=[str(blocks), f"shield:{blocks}", "centralized"], agents=[5],
+                    trials=2, seed=0, env_kwargs={"horizon": 20}, workers=1)
+    assert [row["policy"] for row in rows] == [str(blocks), f"shield:{blocks}", "centralized"]
+    with pytest.raises(ValueError, match="the policies read different observations"):
+        evaluate(task="rendezvous", policies=[str(blocks), str(plain)], agents=[5], trials=1, seed=0, workers=1)
+    with pytest.raises(ValueError, match="the policies read different observations"):
+        evaluate(task="rendezvous", policies=[str(blocks)], agents=[5], trials=1, seed=0, workers=1,
+                 env_kwargs={"observe": "previous_action"})

@@ -109,3 +109,25 @@ def test_invalid_network_arguments_name_the_field():
         _net(input_norm="z")
     with pytest.raises(ValueError, match="obs_dim"):
         _net(obs_dim=10)
+
+
+def test_block_scales_feed_counts_normalised_and_values_scaled():
+    from swarm_rl.modules.policy import DistributedPolicyNet
+
+    net = DistributedPolicyNet(obs_dim=27, num_bins=9, comm_size=2, block_scales=[None, 0.0625, 1.0])
+    counts, ranges, previous = torch.arange(9.0), 16 * torch.rand(9), torch.eye(9)[3]
+    features = net.features(torch.cat([counts, ranges, previous]))
+    plain = DistributedPolicyNet(obs_dim=9, num_bins=9, comm_size=2)
+    assert torch.equal(features[:18], plain.features(counts))
+    assert torch.equal(features[18:27], ranges * 0.0625) and torch.equal(features[27:], previous)
+    assert net.mlp[0].in_features == 36 + 2  # the features and the summed inflow
+    assert DistributedPolicyNet(**net.config()).config() == net.config()
+    assert "block_scales" not in plain.config()  # a network of counts keeps its old config
+
+
+@pytest.mark.parametrize("scales", [[None], [None, 0.0], [None, True], [None, "x"]])
+def test_bad_block_scales_are_refused(scales):
+    from swarm_rl.modules.policy import DistributedPolicyNet
+
+    with pytest.raises(ValueError, match="block_scales must give None or a positive factor for each of the 2"):
+        DistributedPolicyNet(obs_dim=18, num_bins=9, comm_size=2, block_scales=scales)

@@ -25,6 +25,7 @@ from torchrl.envs import EnvBase
 
 from swarm_rl import keys
 from swarm_rl.envs import checks, rewards
+from swarm_rl.core import blocks
 from swarm_rl.core.dynamics import clip_norm, double_integrator, pd_control
 from swarm_rl.core.geometry import is_connected
 from swarm_rl.core.records import BinGeometry, Gains
@@ -55,6 +56,10 @@ class SwarmEnv(EnvBase):
         step_penalty: reward ``-step_penalty`` for every step after which the goal does
             not hold (default 1; the tasks add their own terms, :mod:`swarm_rl.envs.rewards`).
         expert_labels: emit the centralized expert's action at every step.
+        observe: further blocks of every agent's observation, after the task's own, from
+            :data:`swarm_rl.core.blocks.BLOCKS`: ``"agent_ranges"`` (how far the farthest
+            neighbour in each bin is) and ``"previous_action"`` (the agent's last action,
+            one-hot); the order given is the order in the observation.
         shield_labels: filter those labels through the connectivity shield
             (:func:`~swarm_rl.core.links.link_keeping_actions`): a label that could break
             a visibility link becomes the allowed action nearest it, so a policy that
@@ -100,6 +105,7 @@ class SwarmEnv(EnvBase):
         step_penalty: float = 1.0,
         expert_labels: bool = True,
         shield_labels: bool = False,
+        observe: Sequence[str] = (),
         max_resample: int = 1000,
         goal_hold: int = 0,
         neighbours: str = "auto",
@@ -129,6 +135,7 @@ class SwarmEnv(EnvBase):
         if not isinstance(shield_labels, bool):
             raise ValueError(f"shield_labels must be true or false, got {shield_labels!r}")
         self.shield_labels = shield_labels
+        self.observe = checks.observation_blocks(observe)
         self.max_resample = max_resample
         self.action_centres = self.geometry.action_centres(self.device)
         self._make_specs()
@@ -211,12 +218,22 @@ class SwarmEnv(EnvBase):
         return pd_control(offsets, state["velocities"], kp=self.kp, kd=self.kd)
 
     def _observation_dim(self) -> int:
+        """Length of the task's own part of an agent's observation."""
         return self.num_bins
 
     @property
     def observation_dim(self) -> int:
-        """Length of one agent's observation."""
-        return self._observation_dim()
+        """Length of one agent's observation (the task's blocks and :attr:`observe`)."""
+        return self._observation_dim() + self.num_bins * len(self.observe)
+
+    @property
+    def observation_scales(self) -> tuple[float | None, ...] | None:
+        """Per ``P``-wide block of the observation: ``None`` for the task's blocks (counts), the
+        factor a network multiplies a further block by (:data:`swarm_rl.core.blocks.SCALES`);
+        ``None`` when there are no further blocks."""
+        if not self.observe:
+            return None
+        return (None,) * (self._observation_dim() // self.num_bins) + tuple(blocks.SCALES[b] for b in self.observe)
 
     def _extra_specs(self) -> dict:
         """Task-specific root observation specs (unbatched)."""
@@ -225,7 +242,8 @@ class SwarmEnv(EnvBase):
     # ----- specs -------------------------------------------------------------------
     def _make_specs(self) -> None:
         k, p = self.num_agents, self.num_bins
-        agents = {"observation": Bounded(0, k, shape=(k, self._observation_dim()), dtype=torch.float32)}
+        high = max(k, blocks.RANGE_STEPS) if "agent_ranges" in self.observe else k
+        agents = {"observation": Bounded(0, high, shape=(k, self.observation_dim), dtype=torch.float32)}
         if self.sparse:  # neighbour lists of a width D that changes with the swarm's degree
             agents["neighbours"] = Categorical(k + 1, shape=(k, -1), dtype=torch.int64)
             agents["neighbour_bins"] = Categorical(p + 1, shape=(k, -1), dtype=torch.int64)
@@ -235,6 +253,8 @@ class SwarmEnv(EnvBase):
         if self.expert_labels:
             agents["expert_action"] = Categorical(p, shape=(k,), dtype=torch.int64)
         state = self._state_specs()
+        if "previous_action" in self.observe:
+            state["previous_action"] = Categorical(p, shape=(k,), dtype=torch.int64)
         self._state_names = tuple(state)
         observation = Composite(
             agents=Composite(agents, shape=(k,)),
@@ -319,6 +339,8 @@ class SwarmEnv(EnvBase):
         else:
             fresh = self._sample_valid(len(rows))
         fresh["step_count"] = torch.zeros(len(rows), 1, dtype=torch.int64, device=self.device)
+        if "previous_action" in self.observe:  # at rest: as if it had held
+            fresh["previous_action"] = torch.zeros(len(rows), self.num_agents, dtype=torch.int64, device=self.device)
         failure_step = self._failures(tensordict)
         fresh_out = self._output(fresh, None if failure_step is None else failure_step[rows] <= 0)
         for name in ("done", "terminated", "truncated"):  # an episode never starts done
@@ -354,6 +376,8 @@ class SwarmEnv(EnvBase):
             failed = step_count >= failure_step  # [B, K] as of the new state
         physics = state.copy()  # shallow: the previous step's output keeps its tensors
         physics.update({"positions": positions, "velocities": velocities, "step_count": step_count})
+        if "previous_action" in self.observe:
+            physics["previous_action"] = action
         self._physics = physics
         out = self._output(physics, failed, previous=self._last)
         self._last = self._draw_next_starts(out) if self.sparse else out
@@ -408,6 +432,9 @@ class SwarmEnv(EnvBase):
         k = self.num_agents
         graph = ("neighbours", "neighbour_bins") if self.sparse else ("adjacency", "neighbour_bins")
         agents = {name: obs.pop(name) for name in ("observation", *graph)}
+        if self.observe:
+            agents["observation"] = torch.cat([agents["observation"], *self._blocks(state, agents[graph[0]],
+                                                                                   agents["neighbour_bins"])], dim=-1)
         agents["reward"] = self._reward(state, obs, terminated, previous).unsqueeze(-2).expand(-1, k, 1)
         out = TensorDict(
             {
@@ -429,6 +456,15 @@ class SwarmEnv(EnvBase):
             if self.shield_labels:
                 out.set(keys.EXPERT_ACTION, self._shielded(out.get(keys.EXPERT_ACTION), state, graph))
         return out
+
+    def _blocks(self, state: TensorDict, graph: torch.Tensor, bins: torch.Tensor) -> list[torch.Tensor]:
+        """The further observation blocks (:attr:`observe`), each [n, K, P]."""
+        made = {
+            "agent_ranges": lambda: blocks.agent_ranges(state["positions"], graph, bins, d_lim=self.d_lim,
+                                                        num_bins=self.num_bins),
+            "previous_action": lambda: blocks.previous_action(state["previous_action"], self.num_bins),
+        }
+        return [made[name]() for name in self.observe]
 
     def _shielded(self, action: torch.Tensor, state: TensorDict, graph: torch.Tensor) -> torch.Tensor:
         """The labels [n, K] with every action that could break a visibility link replaced."""

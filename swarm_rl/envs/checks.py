@@ -8,6 +8,7 @@ from collections.abc import Sequence
 import torch
 
 from swarm_rl import keys
+from swarm_rl.core.blocks import BLOCKS
 
 
 def positive(name: str, value: float) -> float:
@@ -20,6 +21,19 @@ def non_negative(name: str, value: float) -> float:
     if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
         raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
     return float(value)
+
+
+def observation_blocks(names) -> tuple[str, ...]:
+    """``observe``: distinct names of :data:`swarm_rl.core.blocks.BLOCKS` (a list or tuple;
+    one comma-separated string, as a command line gives it)."""
+    if isinstance(names, str):
+        names = [name.strip() for name in names.split(",") if name.strip()]
+    if not isinstance(names, Sequence) or not all(isinstance(name, str) for name in names):
+        raise ValueError(f"observe must be a list of block names, got {names!r}")
+    unknown = [name for name in names if name not in BLOCKS]
+    if unknown or len(set(names)) != len(names):
+        raise ValueError(f"observe must list distinct blocks among {', '.join(BLOCKS)}, got {list(names)!r}")
+    return tuple(names)
 
 
 def batch_size(size: int | Sequence[int] | torch.Size) -> torch.Size:

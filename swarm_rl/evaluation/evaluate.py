@@ -114,6 +114,8 @@ def evaluate(
             then pickle (a module-level function or a picklable object, not a closure).
         progress: show a progress bar.
     """
+    from swarm_rl.evaluation.policies import policy_observation
+
     if make_policy is None:
         from swarm_rl.evaluation.policies import resolve_policy as make_policy
     if not isinstance(trials, int) or trials < 1:
@@ -121,7 +123,7 @@ def evaluate(
     agents = list(agents)
     cells = [(k, name) for k in agents for name in policies]
     workers = worker_count(workers, work=sum(k for k, _ in cells) * trials)  # agent-episodes
-    env_kwargs = {**(env_kwargs or {}), "device": device}
+    env_kwargs = {**policy_observation(policies, env_kwargs), **(env_kwargs or {}), "device": device}
     run = partial(_cell, task=task, trials=trials, seed=seed, env_kwargs=env_kwargs, make_policy=make_policy,
                   deterministic=deterministic, faults=faults, hold_steps=hold_steps, drift_limit=drift_limit)
     if workers > 1 and len(cells) > 1:

@@ -55,6 +55,30 @@ def resolve_policy(name: str, env, *, channel=None, named=None):
     return policy
 
 
+def policy_observation(names, env_kwargs: dict | None = None) -> dict:
+    """The env arguments the checkpoints among ``names`` need to read their observation
+    (``{"observe": [...]}``, or ``{}`` for the task's own), given the ``env_kwargs`` a user
+    passed; a ValueError when two checkpoints, or a checkpoint and ``env_kwargs``, ask for
+    different blocks (evaluate them in separate runs)."""
+    from swarm_rl.io.checkpoint import POLICY_FIELDS, load, observed_blocks
+
+    wanted: dict[str, str] = {}
+    for name in names:
+        inner = _wrappers(name)[2]
+        if inner.endswith(".pt") or Path(inner).is_file():
+            wanted.setdefault(tuple(observed_blocks(load(inner, require=POLICY_FIELDS))), inner)
+    given = (env_kwargs or {}).get("observe")
+    if given is not None:
+        from swarm_rl.envs.checks import observation_blocks
+
+        wanted.setdefault(observation_blocks(given), "the env's observe")
+    if len(wanted) > 1:
+        detail = "; ".join(f"{source}: {', '.join(blocks) or 'no further blocks'}" for blocks, source in wanted.items())
+        raise ValueError(f"the policies read different observations ({detail}); evaluate them in separate runs")
+    blocks = next(iter(wanted), ())
+    return {"observe": list(blocks)} if blocks else {}
+
+
 def _wrappers(name: str) -> tuple[bool, bool, str]:
     """``[shield:][guard:]NAME`` -> (shield, guard, NAME); a ValueError naming ``name`` for
     anything else that starts with a prefix."""

@@ -116,6 +116,21 @@ def load(path: str | Path, *, require: tuple[str, ...] = ()) -> dict:
     return payload
 
 
+def env_params(env) -> dict:
+    """What a policy needs of the env it runs in, as a checkpoint stores it: the bin geometry
+    and, where the observation has further blocks, their names (``observe``)."""
+    observe = list(getattr(env, "observe", ()))
+    return {**env.geometry.as_dict(), **({"observe": observe} if observe else {})}
+
+
+def observed_blocks(payload: dict) -> list[str]:
+    """The further observation blocks a checkpoint's policy reads (``[]``: the task's own)."""
+    observe = payload["env_params"].get("observe", [])
+    if not (isinstance(observe, list) and all(isinstance(name, str) for name in observe)):
+        raise ValueError(f"checkpoint field env_params.observe must be a list of block names, got {observe!r}")
+    return observe
+
+
 def policy_payload(*, task: str, net: DistributedPolicyNet, env_params: dict, config: dict | None) -> dict:
     return {
         "format": FORMAT,
@@ -162,7 +177,7 @@ def check_resumable(state: dict, net: DistributedPolicyNet, *, task: str, num_bi
         raise ValueError(f"cannot resume a {state['format']} training checkpoint (its replay buffer predates "
                          f"{FORMAT}); its policy still loads, but the run must start anew")
     check_compatible(state, task=task, num_bins=num_bins, obs_dim=obs_dim, comm_size=net.comm_size)
-    differing = {k: (v, state["net"][k]) for k, v in net.config().items() if state["net"][k] != v}
+    differing = {k: (v, state["net"].get(k)) for k, v in net.config().items() if state["net"].get(k) != v}
     if differing:
         raise ValueError(f"cannot resume: the config's network differs from the checkpoint's "
                          f"(field: (config, checkpoint)) {differing}")

@@ -30,6 +30,17 @@ AGGREGATES = tuple(BIN_REDUCE)
 INPUT_NORMS = ("normalized", "raw")
 
 
+def _checked_scales(scales, num_blocks: int) -> tuple[float | None, ...]:
+    scales = tuple(scales)
+    ok = len(scales) == num_blocks and all(
+        scale is None or (isinstance(scale, (int, float)) and not isinstance(scale, bool) and scale > 0)
+        for scale in scales)
+    if not ok:
+        raise ValueError(f"block_scales must give None or a positive factor for each of the {num_blocks} "
+                         f"observation blocks, got {list(scales)!r}")
+    return tuple(None if scale is None else float(scale) for scale in scales)
+
+
 class DistributedPolicyNet(nn.Module):
     """``(observation, inflow) -> (logits over P actions, outflow [P, n])`` for one agent.
 
@@ -45,6 +56,10 @@ class DistributedPolicyNet(nn.Module):
             the fraction of the block's count in it (generalises across K); ``"raw"`` feeds
             the paper's counts.
         self_messages: agents also receive their own bin-0 outflow.
+        block_scales: per ``P``-wide block of the observation, ``None`` for a block of
+            counts (fed as ``input_norm`` says) or the factor by which a block of values is
+            multiplied (fed as it is otherwise); ``None`` (default): every block holds counts.
+            An env's :attr:`~swarm_rl.envs.SwarmEnv.observation_scales` gives them.
     """
 
     def __init__(
@@ -57,6 +72,7 @@ class DistributedPolicyNet(nn.Module):
         hidden: Sequence[int] = (32, 32),
         input_norm: str = "normalized",
         self_messages: bool = False,
+        block_scales: Sequence[float | None] | None = None,
     ):
         super().__init__()
         if aggregate not in AGGREGATES:
@@ -70,7 +86,9 @@ class DistributedPolicyNet(nn.Module):
         self.obs_dim, self.num_bins, self.comm_size = obs_dim, num_bins, comm_size
         self.aggregate, self.input_norm, self.self_messages = aggregate, input_norm, self_messages
         self.hidden = tuple(hidden)
-        features = obs_dim * (2 if input_norm == "normalized" else 1)
+        self.block_scales = None if block_scales is None else _checked_scales(block_scales, obs_dim // num_bins)
+        count_width = 2 if input_norm == "normalized" else 1
+        features = sum(num_bins * (count_width if scale is None else 1) for scale in self.scales)
         inflow = comm_size * (1 if aggregate == "sum" else num_bins)
         self.mlp = MLP(
             in_features=features + inflow,
@@ -78,6 +96,11 @@ class DistributedPolicyNet(nn.Module):
             num_cells=list(hidden),
             activation_class=nn.ReLU,
         )
+
+    @property
+    def scales(self) -> tuple[float | None, ...]:
+        """:attr:`block_scales`, ``None`` for every block when not given."""
+        return self.block_scales or (None,) * (self.obs_dim // self.num_bins)
 
     @property
     def inflow_shape(self) -> tuple[int, ...]:
@@ -90,9 +113,18 @@ class DistributedPolicyNet(nn.Module):
             "obs_dim": self.obs_dim, "num_bins": self.num_bins, "comm_size": self.comm_size,
             "aggregate": self.aggregate, "hidden": list(self.hidden), "input_norm": self.input_norm,
             "self_messages": self.self_messages,
+            **({} if self.block_scales is None else {"block_scales": list(self.block_scales)}),
         }
 
     def features(self, observation: torch.Tensor) -> torch.Tensor:
+        if self.block_scales is not None:
+            blocks = observation.unflatten(-1, (-1, self.num_bins)).unbind(-2)
+            return torch.cat([self._counts(block) if scale is None else block * scale
+                              for block, scale in zip(blocks, self.block_scales)], dim=-1)
+        return self._counts(observation)
+
+    def _counts(self, observation: torch.Tensor) -> torch.Tensor:
+        """Blocks of counts [..., m P] -> their features (``input_norm``)."""
         if self.input_norm == "raw":
             return observation
         blocks = observation.unflatten(-1, (-1, self.num_bins))  # [..., blocks, P]

@@ -17,6 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from swarm_rl.devices import check_device
+from swarm_rl.core.blocks import BLOCKS
 from swarm_rl.envs.starts import START_OPTIONS
 from swarm_rl.tasks import get_task, task_names
 from swarm_rl.modules.policy import AGGREGATES, INPUT_NORMS
@@ -42,6 +43,13 @@ class EnvSection:
     # training episodes end once the goal has held this many more steps (0: when it first
     # holds, the paper's); evaluation keeps the paper's goal time
     goal_hold: int = 0
+    # further observation blocks (swarm_rl.core.blocks.BLOCKS): "agent_ranges" (how far the
+    # farthest neighbour in each bin is), "previous_action" (the agent's last action); the
+    # checkpoint records them and evaluations of it build their envs with them
+    observe: list = field(default_factory=list)
+    # label with the expert's actions as filtered by the connectivity shield (the allowed
+    # action nearest the expert's), so that the policy learns to keep its links itself
+    shield_labels: bool = False
 
 
 @dataclass
@@ -205,6 +213,11 @@ def _check(cfg: DictConfig) -> None:
     need(cfg.env.start in START_OPTIONS, "env.start", f"must be one of {', '.join(START_OPTIONS)}")
     need(cfg.env.start == "disc" or starts, "env.start", f"must be 'disc': the {cfg.task} task has no start families")
     need(cfg.env.goal_hold >= 0, "env.goal_hold", "must be >= 0")
+    observe = list(cfg.env.observe)
+    need(all(name in BLOCKS for name in observe) and len(set(observe)) == len(observe), "env.observe",
+         f"must list distinct blocks among {', '.join(BLOCKS)}")
+    for name in ("observe", "shield_labels"):
+        need(name not in cfg.env.params, f"env.params.{name}", f"is set by the field env.{name}")
     need(cfg.model.aggregate in AGGREGATES, "model.aggregate", f"must be one of {', '.join(AGGREGATES)}")
     need(cfg.model.input_norm in INPUT_NORMS, "model.input_norm", f"must be one of {', '.join(INPUT_NORMS)}")
     need(len(cfg.model.hidden) >= 1 and all(isinstance(h, int) and h >= 1 for h in cfg.model.hidden),
@@ -291,14 +304,22 @@ def load_config(overrides: list[str] | None = None, *, base: dict | None = None)
 
 def training_env_options(cfg: DictConfig) -> dict:
     """The options of the training env that evaluation envs do not take (``env.patch_of``,
-    ``env.start``, ``env.goal_hold``), each only where it differs from the default (so that
+    ``env.start``, ``env.goal_hold``, ``env.shield_labels``), each only where it differs from the default (so that
     older configs build the env as before)."""
     starts = {"patch_of": cfg.env.patch_of} if cfg.env.patch_of else {}
     if cfg.env.start != "disc":
         starts["start"] = cfg.env.start
     if cfg.env.goal_hold:
         starts["goal_hold"] = cfg.env.goal_hold
+    if cfg.env.shield_labels:
+        starts["shield_labels"] = True
     return starts
+
+
+def observation_options(cfg: DictConfig) -> dict:
+    """The env arguments that shape the observation (``env.observe``), for the training env
+    and every evaluation of the run alike; empty for the task's own observation."""
+    return {"observe": list(cfg.env.observe)} if cfg.env.observe else {}
 
 
 def training_params(cfg: DictConfig) -> dict:

@@ -50,7 +50,7 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
     run = Run.start(cfg, resume=resume, expert_labels=True, progress=progress)
     env, length = run.env, cfg.loss.segment_length
     net = DistributedPolicyNet(obs_dim=env.observation_dim, num_bins=env.num_bins,
-                               comm_size=cfg.comm_size, **cfg.model).to(run.device)  # initialised on the CPU
+                               comm_size=cfg.comm_size, block_scales=env.observation_scales, **cfg.model).to(run.device)  # initialised on the CPU
     mixture = ExpertMixture(cfg.collector.beta)
     prefetch = bool(cfg.collector.prefetch) and run.device.type == "cpu"  # worker processes: the CPU only
     if run.state is not None:  # refused before any collection worker starts

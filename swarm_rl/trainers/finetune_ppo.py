@@ -44,7 +44,7 @@ def build_networks(cfg: DictConfig, env) -> tuple[DistributedPolicyNet, Distribu
     ``comm_size`` and ``model.*`` in ``cfg``."""
     if cfg.init == "none":
         net = DistributedPolicyNet(obs_dim=env.observation_dim, num_bins=env.num_bins,
-                                   comm_size=cfg.comm_size, **cfg.model)
+                                   comm_size=cfg.comm_size, block_scales=env.observation_scales, **cfg.model)
         return net.to(env.device), None
     payload = ckpt.load(cfg.init, require=ckpt.POLICY_FIELDS)
     ckpt.check_compatible(payload, task=cfg.task, num_bins=env.num_bins, obs_dim=env.observation_dim,

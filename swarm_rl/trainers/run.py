@@ -34,7 +34,7 @@ from swarm_rl.evaluation.policies import GUARD_PREFIX, SHIELD_PREFIX
 from swarm_rl.io import checkpoint as ckpt
 from swarm_rl.tasks import make_env
 from swarm_rl.trainers.collect import make_collection, resolve_workers
-from swarm_rl.trainers.config import training_params, training_env_options
+from swarm_rl.trainers.config import observation_options, training_env_options, training_params
 from swarm_rl.trainers.loop import PolicyByName, eval_metrics, log_metrics, make_logger, resident_mib
 
 
@@ -66,7 +66,8 @@ class Run:
         torch.manual_seed(cfg.seed)
         workers = resolve_workers(cfg.collector.workers, num_envs=cfg.env.num_envs,
                                   resumed=state.get("workers", 1) if state is not None else None)
-        env_kwargs = {"expert_labels": expert_labels, **training_env_options(cfg), **training_params(cfg)}
+        env_kwargs = {"expert_labels": expert_labels, **training_env_options(cfg), **observation_options(cfg),
+                      **training_params(cfg)}
         env = make_env(cfg.task, num_agents=cfg.env.num_agents, batch_size=[cfg.env.num_envs], seed=cfg.seed,
                        device=device, **env_kwargs)
         return cls(cfg=cfg, device=device, out_dir=out_dir, state=state, workers=workers, env_kwargs=env_kwargs,
@@ -103,7 +104,7 @@ class Run:
     def save(self, iteration: int, metrics: dict, net, optimizer, **extra) -> None:
         """The resumable checkpoint after ``iteration`` batches (atomic): the policy file's
         fields, the optimizer, the env's generators, the workers, and the trainer's ``extra``."""
-        payload = ckpt.policy_payload(task=self.cfg.task, net=net, env_params=self.env.geometry.as_dict(),
+        payload = ckpt.policy_payload(task=self.cfg.task, net=net, env_params=ckpt.env_params(self.env),
                                       config=OmegaConf.to_container(self.cfg))
         payload.update(iteration=iteration, metrics=metrics, optimizer=optimizer.state_dict(), **extra,
                        rng=ckpt.rng_state(self.env), workers=self.workers)
@@ -115,7 +116,8 @@ class Run:
         cfg = self.cfg
         self.net.eval()
         rows = evaluate(task=cfg.task, policies=policies, agents=agents, trials=trials, seed=cfg.eval.seed,
-                        env_kwargs=OmegaConf.to_container(cfg.env.params), make_policy=PolicyByName(self.net),
+                        env_kwargs={**OmegaConf.to_container(cfg.env.params), **observation_options(cfg)},
+                        make_policy=PolicyByName(self.net),
                         workers=workers, device=cfg.device, progress=False)
         self.net.train()
         return rows

@@ -1,0 +1,81 @@
+"""The optional observation blocks: agent ranges and the previous action."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torchrl.envs.utils import step_mdp
+
+from swarm_rl import keys
+from swarm_rl.core.blocks import RANGE_STEPS, agent_ranges, previous_action, range_steps
+from swarm_rl.envs import RendezvousEnv
+from swarm_rl.tasks import make_env
+from swarm_rl.trainers.config import load_config
+
+
+def test_range_steps_round_up_and_never_read_empty():
+    distance = torch.tensor([0.0, 1e-9, 0.5, 0.5001, 1.0])
+    assert range_steps(distance, 1.0).tolist() == [1, 1, 8, 9, RANGE_STEPS]
+    assert range_steps(torch.tensor([1.0]), 2.0).tolist() == [8]
+
+
+def test_agent_ranges_hold_the_farthest_neighbour_of_each_bin_on_both_layouts():
+    # agent 0 sees 1 and 2 in the sector along +x (at 0.3 and 0.9) and 3 in the inner bin;
+    # 4 is out of sight
+    positions = torch.tensor([[[0.0, 0.0], [0.3, 0.0], [0.9, 0.01], [0.05, 0.05], [3.0, 0.0]]])
+    envs = {layout: RendezvousEnv(num_agents=5, batch_size=[1], seed=0, neighbours=layout, observe=["agent_ranges"])
+            for layout in ("dense", "sparse")}
+    blocks = {}
+    for layout, env in envs.items():
+        td = env.reset()
+        td.set(keys.POSITIONS, positions)
+        td = env.reset(td, set_state=True)
+        graph = td.get(keys.NEIGHBOURS if layout == "sparse" else keys.ADJACENCY)
+        blocks[layout] = agent_ranges(positions, graph, td.get(keys.NEIGHBOUR_BINS), d_lim=1.0, num_bins=9)
+        assert torch.equal(td.get(keys.OBSERVATION)[..., 9:], blocks[layout])
+    assert torch.equal(blocks["dense"], blocks["sparse"])
+    row = blocks["dense"][0, 0]
+    assert row[1] == 15 and row[0] == 2 and row.sum() == 17  # ceil(16 * 0.90006) and ceil(16 * 0.0707)
+    assert blocks["dense"][0, 4].sum() == 0  # nobody in sight
+
+
+def test_previous_action_is_the_last_action_taken_and_hold_after_a_reset():
+    env = make_env("rendezvous", num_agents=6, batch_size=[2], seed=1, observe=["previous_action"], horizon=3)
+    td = env.reset()
+    assert torch.equal(td.get(keys.OBSERVATION)[..., 9:], previous_action(torch.zeros(2, 6, dtype=torch.long), 9))
+    action = torch.randint(9, (2, 6), generator=torch.Generator().manual_seed(0))
+    td.set(keys.ACTION, action)
+    out = env.step(td)["next"]
+    assert torch.equal(out.get(keys.OBSERVATION)[..., 9:], previous_action(action, 9))
+    assert env.observation_dim == 18 and env.observation_scales == (None, 1.0)
+
+
+def test_unknown_or_repeated_blocks_are_refused_by_name():
+    with pytest.raises(ValueError, match="observe must list distinct blocks among agent_ranges, previous_action"):
+        RendezvousEnv(num_agents=4, observe=["ranges"])
+    with pytest.raises(ValueError, match="observe"):
+        RendezvousEnv(num_agents=4, observe=["agent_ranges", "agent_ranges"])
+    assert RendezvousEnv(num_agents=4, observe="agent_ranges, previous_action").observe == ("agent_ranges",
+                                                                                          "previous_action")
+    with pytest.raises(ValueError, match="config field env.observe must list distinct blocks"):
+        load_config(["env.observe=[speed]"])
+    with pytest.raises(ValueError, match="config field env.params.observe is set by the field env.observe"):
+        load_config(["env.params={observe: [agent_ranges]}"])
+
+
+@pytest.mark.parametrize("task", ["rendezvous", "particle_assignment", "guided_navigation"])
+def test_every_task_takes_the_blocks_after_its_own_and_both_layouts_agree(task):
+    out = []
+    for layout in ("dense", "sparse"):
+        env = make_env(task, num_agents=12, batch_size=[3], seed=0, neighbours=layout,
+                       observe=["agent_ranges", "previous_action"])
+        td, g, seen = env.reset(), torch.Generator().manual_seed(0), []
+        for _ in range(8):
+            td.set(keys.ACTION, torch.randint(env.num_bins, (3, 12), generator=g))
+            td = step_mdp(env.step(td), keep_other=True)
+            seen.append(td.get(keys.OBSERVATION))
+        out.append(torch.stack(seen))
+        assert env.observation_spec[keys.OBSERVATION].is_in(td.get(keys.OBSERVATION))
+    assert torch.equal(out[0], out[1])
+    plain = make_env(task, num_agents=12, batch_size=[3], seed=0)
+    assert out[0].shape[-1] == plain.observation_dim + 2 * plain.num_bins
