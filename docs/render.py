@@ -17,15 +17,21 @@ The words after the file are shell-quoted ``key=value`` options.
 
 Rows. A CSV file gives one row per line. A JSON file gives its list, or in an object the
 entry named by ``key=`` (dotted for nested entries, default ``rows``): a list is the rows,
-an object one row, a plain value the row ``{"value": ...}``. ``{name}`` in the file's path
+an object one row, a plain value the row ``{"value": ...}``; ``key=a,b`` joins the rows of
+several entries and ``key=starts.*`` those of every entry of ``starts``, each row with the
+field ``entry`` naming where it came from. ``{name}`` in the file's path
 matches any folder or file name and becomes the field ``name`` of that file's rows
-(``docs/results/controller_guard/{seed}/start_{start}/results.csv``). Any other option
+(``docs/results/controller_guard/{seed}/start_{start}/results.csv``); several files or
+patterns joined by commas give their rows one after the other; every row also has the
+field ``folder``, the name of its file's folder. Any other option
 ``FIELD=a,b`` keeps the rows whose FIELD is one of the values, and orders a pivot by them.
 
 Tables (``results`` markers):
   default                   the table ``swarm-rl evaluate`` prints (its own ``format_table``)
-  cols=FIELD[,FIELD]        one line per value of ``rows=FIELD`` (default policy), one column
-                            per value of the cols fields; each cell is ``cell=TEMPLATE``;
+  cols=FIELD[,FIELD]        one line per value of ``rows=FIELD[,FIELD]`` (default policy), one
+                            column per value of the cols fields (combinations that some row
+                            has, in the order of the filters or else of the rows); each cell is
+                            ``cell=TEMPLATE``;
                             ``labels=a|b`` names the lines, ``headers=a|b`` the columns,
                             ``corner=TEXT`` the first header cell
   columns=T1|T2             one line per row, one column per template; ``headers=H1|H2``
@@ -94,33 +100,52 @@ def _value(text: str):
 
 
 def _json_rows(data, key: str | None, path: str) -> list[dict]:
+    """The rows at ``key``: a dotted path, or several joined by commas (each row then gets
+    the field ``entry``, the last part of its path); a part ``*`` takes every entry there."""
     if key is None:
         key = "rows" if isinstance(data, dict) else ""
-    for part in filter(None, key.split(".")):
-        if not isinstance(data, dict) or part not in data:
-            raise RenderError(f"{path} has no entry {key!r}")
-        data = data[part]
+    if "," in key or "*" in key:
+        rows = []
+        for one in key.split(","):
+            head, star, tail = one.partition("*")
+            node = _walk(data, head.rstrip("."), path) if head.rstrip(".") else data
+            names = [n for n, v in node.items() if isinstance(v, (list, dict))] if star else [None]
+            for name in names:
+                sub = f"{head}{name}{tail}" if star else one
+                rows += [{**r, "entry": sub.rstrip(".").split(".")[-1]} for r in _json_rows(data, sub, path)]
+        return rows
+    data = _walk(data, key, path)
     if isinstance(data, list):
         return [dict(r) for r in data]
     return [dict(data)] if isinstance(data, dict) else [{"value": data}]
 
 
-def read_rows(pattern: str, key: str | None, root: Path) -> list[dict]:
-    """The rows of a results file (or of every file its ``{name}`` wildcards match)."""
-    names = re.findall(r"\{(\w+)\}", pattern)
-    regex = re.compile(re.sub(r"\\\{(\w+)\\\}", r"(?P<\1>[^/]+)", re.escape(pattern)) + r"\Z")
-    paths = sorted(glob.glob(re.sub(r"\{\w+\}", "*", pattern), root_dir=root)) if names else [pattern]
-    if not paths or not (root / paths[0]).is_file():
-        raise RenderError(f"no results file {pattern}")
+def _walk(data, key: str, path: str):
+    for part in filter(None, key.split(".")):
+        if not isinstance(data, dict) or part not in data:
+            raise RenderError(f"{path} has no entry {key!r}")
+        data = data[part]
+    return data
+
+
+def read_rows(patterns: str, key: str | None, root: Path) -> list[dict]:
+    """The rows of a results file, of every file its ``{name}`` wildcards match, or of
+    several such patterns joined by commas, in that order."""
     rows = []
-    for rel in paths:
-        fields = regex.match(rel).groupdict() if names else {}
-        text = (root / rel).read_text()
-        if rel.endswith(".csv"):
-            found = [{k: _value(v) for k, v in r.items()} for r in csv.DictReader(text.splitlines())]
-        else:
-            found = _json_rows(json.loads(text), key, rel)
-        rows += [{**r, **fields} for r in found]
+    for pattern in patterns.split(","):
+        names = re.findall(r"\{(\w+)\}", pattern)
+        regex = re.compile(re.sub(r"\\\{(\w+)\\\}", r"(?P<\1>[^/]+)", re.escape(pattern)) + r"\Z")
+        paths = sorted(glob.glob(re.sub(r"\{\w+\}", "*", pattern), root_dir=root)) if names else [pattern]
+        if not paths or not (root / paths[0]).is_file():
+            raise RenderError(f"no results file {pattern}")
+        for rel in paths:
+            fields = regex.match(rel).groupdict() if names else {}
+            text = (root / rel).read_text()
+            if rel.endswith(".csv"):
+                found = [{k: _value(v) for k, v in r.items()} for r in csv.DictReader(text.splitlines())]
+            else:
+                found = _json_rows(json.loads(text), key, rel)
+            rows += [{**r, **fields, "folder": Path(rel).parent.name} for r in found]
     return rows
 
 
@@ -155,24 +180,33 @@ def _markdown(head: list[str], lines: list[list[str]]) -> str:
     return "\n".join(out + ["| " + " | ".join(cells) + " |" for cells in lines])
 
 
+def _keys(rows: list[dict], fields: list[str], filters: dict[str, str]) -> list[tuple]:
+    """The value combinations of ``fields`` that some row has, each field in its order."""
+    keys = [()]
+    for field in fields:
+        keys = [k + (v,) for k in keys for v in _order(rows, field, filters)]
+    present = {tuple(r[f] for f in fields) for r in rows}
+    return [k for k in keys if k in present]
+
+
 def pivot(rows: list[dict], opts: dict[str, str], filters: dict[str, str]) -> str:
-    line_field, col_fields = opts.get("rows", "policy"), opts["cols"].split(",")
-    lines = _order(rows, line_field, filters)
-    cols = [()]
-    for field in col_fields:
-        cols = [c + (v,) for c in cols for v in _order(rows, field, filters)]
-    labels = opts["labels"].split("|") if "labels" in opts else [str(v) for v in lines]
+    line_fields, col_fields = opts.get("rows", "policy").split(","), opts["cols"].split(",")
+    for field in line_fields + col_fields:
+        if field not in rows[0]:
+            raise RenderError(f"no column {field!r} to pivot on (columns: {', '.join(rows[0])})")
+    lines, cols = _keys(rows, line_fields, filters), _keys(rows, col_fields, filters)
+    labels = opts["labels"].split("|") if "labels" in opts else [" ".join(map(str, k)) for k in lines]
     headers = opts["headers"].split("|") if "headers" in opts else [
         " ".join(f"K = {v}" if f == "num_agents" else str(v) for f, v in zip(col_fields, c)) for c in cols]
     if len(labels) != len(lines) or len(headers) != len(cols):
         raise RenderError(f"{len(labels)} labels for {len(lines)} lines, {len(headers)} headers for {len(cols)} columns")
     table = []
-    for value, label in zip(lines, labels):
+    for line, label in zip(lines, labels):
         cells = [label]
         for col in cols:
-            match = [r for r in rows if r[line_field] == value and tuple(r[f] for f in col_fields) == col]
+            match = [r for r in rows if tuple(r[f] for f in line_fields) == line and tuple(r[f] for f in col_fields) == col]
             if len(match) > 1:
-                raise RenderError(f"{len(match)} rows for the cell {line_field}={value} {dict(zip(col_fields, col))}")
+                raise RenderError(f"{len(match)} rows for the cell {dict(zip(line_fields, line))} {dict(zip(col_fields, col))}")
             cells.append(fill(opts.get("cell", CELL), match[0]) if match else "")
         table.append(cells)
     return _markdown([opts.get("corner", "")] + headers, table)
