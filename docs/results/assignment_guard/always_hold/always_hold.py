@@ -8,7 +8,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from swarm_rl import keys
 from swarm_rl.evaluation.episodes import run_episodes
-from swarm_rl.experts.guard import hold_action
+from swarm_rl.deploy.guard import hold_action
 from swarm_rl.tasks import make_env, make_guard
 
 torch.set_num_threads(1)
