@@ -2,8 +2,8 @@
 # architecture comes from the init checkpoint. Reward: -1 per step until every target is
 # covered and -0.1 per pair of agents closer than 0.1 (cover_reward 0: the reward is the
 # time itself). These settings (lr 3e-5, 50 critic-only batches, 250 batches) made
-# checkpoints/particle_assignment_n25_ppo.pt; lr 1e-4, 20 warm-up batches and +1 per newly
-# covered target made the policy worse (README, "Fine-tuning with PPO").
+# checkpoints/particle_assignment_n25_ppo.pt; docs/experiments.md ("PPO fine-tuning") has
+# what they and an earlier setting measured.
 # init=none trains the same architecture (the imitation config's) from a random start.
 # Every field is documented in swarm_rl/trainers/config.py.
 task: particle_assignment

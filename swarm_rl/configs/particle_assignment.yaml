@@ -20,7 +20,7 @@ collector:
   beta: 0.0
   # collect with the learner's most likely action (what evaluate and a robot run), so the
   # states where it stops short of covering every target are labelled (with the DAgger
-  # aggregation of the buffer; docs/guide.md has what each measured)
+  # aggregation of the buffer; docs/experiments.md has what each measured)
   exploration: deterministic
 buffer:
   capacity: 8000

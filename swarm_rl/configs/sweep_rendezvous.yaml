@@ -1,7 +1,7 @@
 # Communication-size sweep (swarm-rl reproduce, section comm_sweep): the rendezvous default
 # with the paper's summed inflow (aggregate: sum, so n = 2 gives a 2-channel inflow for the
-# intent-vector analysis) and a reduced budget (250 batches instead of 1500) so that
-# 7 sizes x 3 seeds fit in about 45 minutes of one core. comm_size and seed are set per run.
+# intent-vector analysis) and a reduced budget (250 batches instead of 1500), since the sweep
+# trains 7 sizes x 3 seeds. comm_size and seed are set per run.
 task: rendezvous
 seed: 0
 comm_size: 2

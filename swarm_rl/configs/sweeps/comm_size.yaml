@@ -1,6 +1,6 @@
 # The communication-size sweep of `swarm-rl reproduce` (section comm_sweep; paper Fig. res3):
 # 7 message sizes x 3 training seeds of configs/sweep_rendezvous.yaml (summed inflow,
-# 250 batches each), 21 runs of about 2 minutes of one core.
+# 250 batches each), 21 runs.
 #   swarm-rl sweep swarm_rl/configs/sweeps/comm_size.yaml --out runs/comm_size
 # Each run folder's policy.pt is the policy file that reproduce reads from
 # checkpoints/sweep/rendezvous_n<n>_seed<seed>.pt.
