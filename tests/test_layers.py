@@ -82,3 +82,13 @@ def test_the_layers_sit_where_they_should():
 def test_the_cycle_finder_finds_a_planted_cycle():
     assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
     assert find_cycle({"a": {"b"}, "b": set()}) is None
+
+
+def test_no_task_reads_the_graph_layout():
+    """SwarmEnv owns the layout: a task's env and laws work on whatever graph it is handed."""
+    task_files = [*(PACKAGE / "tasks").rglob("*.py"), PACKAGE / "envs" / "rendezvous.py",
+                  PACKAGE / "envs" / "particle_assignment.py"]
+    readers = [f"{path.relative_to(PACKAGE.parent)}:{number}" for path in task_files
+               for number, line in enumerate(path.read_text().splitlines(), 1)
+               if ".sparse" in line or "neighbours=" in line]
+    assert not readers, f"task code reads the layout option: {readers}"

@@ -1,68 +1,44 @@
-"""A fourth task built from docs/tasks.md's steps only, run through DAgger and evaluate.
+"""A fourth task written from docs/tasks.md alone, run through DAgger and evaluate.
 
 "homing": K agents must all come within eps of a home point that every agent sees in its
-own bins. Steps 1-4 of the guide, in the guide's order; the test then trains and evaluates.
+own bins. The task is the guide's code block "A whole task in one file", executed as it is
+written there (so the guide cannot drift from working code); the test registers it, trains
+and evaluates it, and runs it at K = 1,000 on the sparse layout.
 """
 
 from __future__ import annotations
 
+import re
+import types
+from pathlib import Path
+
 import pytest
 import torch
-from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from swarm_rl import keys
 from swarm_rl.cli import main
-from swarm_rl.core.geometry import nearest_action, radial_bins, visible_bins
-from swarm_rl.envs import SwarmEnv
-from swarm_rl.envs.starts import sample_disc
 from swarm_rl.evaluation import evaluate
+from swarm_rl.evaluation.policies import load_learned_policy
 from swarm_rl.reproduce import Settings, reproduce
-from swarm_rl.tasks import LawSpec, Task, get_task, register, task_names, unregister
+from swarm_rl.tasks import LawSpec, Task, get_task, make_env, register, task_names, unregister
 from swarm_rl.trainers import train
 from swarm_rl.trainers.config import load_config
 
-
-# Step 1: the law(s), pure functions of tensors.
-def homing_law(positions: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
-    """Every agent heads for the origin: positions [*B, K, 2], centres [P, 2] -> [*B, K]."""
-    return nearest_action(-positions, centres)
+GUIDE = Path(__file__).resolve().parents[1] / "docs" / "tasks.md"
 
 
-# Step 2: the environment, a SwarmEnv with its hooks.
-class HomingEnv(SwarmEnv):
-    task = "homing"
-
-    def __init__(self, *, num_agents: int, eps: float = 0.5, **kwargs):
-        self.eps = eps
-        super().__init__(num_agents=num_agents, **kwargs)
-
-    def _observation_dim(self) -> int:
-        return 2 * self.num_bins  # neighbour counts, then the home's bin
-
-    def _sample_states(self, n: int) -> TensorDict:
-        home_gap = torch.tensor([2.0 * self.swarm_radius, 0.0])
-        positions = sample_disc((n, self.num_agents), self.swarm_radius, self.rng, self.rng.device) + home_gap
-        return TensorDict({"positions": positions, "velocities": torch.zeros_like(positions)}, [n],
-                          device=self.device)
-
-    def _acceptable(self, state, obs) -> torch.Tensor:
-        return self._connected(obs) & ~obs["goal"]
-
-    def _observe(self, state, failed=None) -> dict:
-        positions = state["positions"]
-        view = visible_bins(positions, **self.geometry.as_dict())
-        home = radial_bins(-positions, r_in=self.r_in, num_sectors=self.num_sectors)
-        home = torch.nn.functional.one_hot(home, self.num_bins).float()
-        return {"observation": torch.cat([view.counts, home], -1), "adjacency": view.visible,
-                "neighbour_bins": view.bins, "goal": (positions.norm(dim=-1) <= self.eps).all(-1)}
-
-    def _expert(self, state, failed=None) -> torch.Tensor:
-        return homing_law(state["positions"], self.action_centres)
+def guide_module() -> types.ModuleType:
+    """The guide's "A whole task in one file" block, run as a module."""
+    section = GUIDE.read_text().split("### A whole task in one file", 1)[1]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    module = types.ModuleType("homing_from_the_guide")
+    exec(compile(code, f"{GUIDE}:homing", "exec"), module.__dict__)
+    return module
 
 
-# Step 3: the task record.
-HOMING = Task(name="homing", env=HomingEnv, expert=LawSpec(homing_law, (keys.POSITIONS,)),
-              observation_blocks=("agents", "home"), time_name="t_H", agents=(4, 6))
+GUIDE_TASK = guide_module()
+HomingEnv, HOMING, homing_law = GUIDE_TASK.HomingEnv, GUIDE_TASK.HOMING, GUIDE_TASK.homing_law
 
 
 @pytest.fixture
@@ -107,3 +83,24 @@ def test_a_task_record_rejects_an_env_of_another_task():
 def test_registering_a_second_task_of_a_name_is_an_error(homing):
     with pytest.raises(ValueError, match="already registered"):
         register(Task(name="homing", env=HomingEnv, expert=LawSpec(homing_law, (keys.POSITIONS,))))
+
+
+@pytest.mark.slow
+def test_the_fourth_task_runs_at_a_thousand_agents_on_neighbour_lists(homing, tmp_path):
+    cfg = load_config(["task=homing", "env.num_agents=4", "env.num_envs=3", "collector.steps_per_batch=12",
+                       "loss.segment_length=3", "model.hidden=[16]", "comm_size=2", "train.iterations=2",
+                       "eval.interval=0", "eval.final_agents=[4]", "eval.final_trials=2", "eval.workers=1",
+                       "logger.backend=none", f"logger.out_dir={tmp_path}", "collector.prefetch=false"])
+    train(cfg, progress=False)
+    env = make_env("homing", num_agents=1000, batch_size=[1], seed=0, expert_labels=True)
+    assert env.sparse  # neighbours="auto" turns sparse at this size
+    dense = make_env("homing", num_agents=1000, batch_size=[1], seed=0, expert_labels=True, neighbours="dense")
+    policy = load_learned_policy(tmp_path / "policy.pt", env)
+    td, td_dense = env.reset(), dense.reset()
+    assert torch.equal(td.get(keys.OBSERVATION), td_dense.get(keys.OBSERVATION))
+    assert td.get(keys.NEIGHBOURS).shape[-1] < 1000 and keys.ADJACENCY[-1] not in td["agents"].keys()
+    assert torch.equal(td.get(keys.EXPERT_ACTION), td_dense.get(keys.EXPERT_ACTION))
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        for _ in range(3):
+            td = step_mdp(env.step(policy(td)), keep_other=True)
+    assert td.get(keys.OBSERVATION).shape == (1, 1000, 18) and td.get(keys.EXPERT_ACTION).shape == (1, 1000)

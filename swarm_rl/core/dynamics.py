@@ -8,7 +8,7 @@ from __future__ import annotations
 import torch
 
 from swarm_rl.core.geometry import pairwise_offsets, safe_norm
-from swarm_rl.core.neighbours import radius_pairs
+from swarm_rl.core.neighbours import ALL_PAIRS_BELOW, radius_pairs
 
 
 def pd_control(offset: torch.Tensor, velocity: torch.Tensor, *, kp: float, kd: float) -> torch.Tensor:
@@ -23,17 +23,20 @@ def clip_norm(vectors: torch.Tensor, max_norm: float) -> torch.Tensor:
     return vectors * scale
 
 
-def repulsion(positions: torch.Tensor, *, safety_radius: float, gain: float, sparse: bool = False) -> torch.Tensor:
+def repulsion(positions: torch.Tensor, *, safety_radius: float, gain: float, sparse: bool | None = None) -> torch.Tensor:
     """Potential-field collision avoidance: a linear spring pushing apart closer agents.
 
     The force on ``i`` from every ``j`` with ``d_ij < safety_radius`` is
     ``gain * (1 - d_ij / safety_radius) * (s_i - s_j) / d_ij``: bounded by ``gain`` and zero at
     the radius. Coincident agents exert no force on each other (no direction exists).
     ``sparse`` finds the close pairs with a cell list instead of the ``K x K`` offsets (same
-    pairs, same order, same forces).
+    pairs, same order, same forces); ``None`` (default) does so from ``ALL_PAIRS_BELOW``
+    pairs on (:mod:`swarm_rl.core.neighbours`), where the cell list is the faster.
 
     positions [*B, K, 2] -> [*B, K, 2]
     """
+    if sparse is None:
+        sparse = positions.numel() // 2 * positions.shape[-2] >= ALL_PAIRS_BELOW
     if sparse:
         pairs = radius_pairs(positions, radius=safety_radius)
         ex, ey, d2, row = pairs.dx, pairs.dy, pairs.sq, pairs.row

@@ -52,7 +52,7 @@ class ConnectivityShield(TensorDictModuleBase):
         self.params = {"d_lim": env.geometry.d_lim, **env.gains.as_dict()}
         self.register_buffer("centres", env.action_centres.clone())
         check_braking_model(self.centres, kp=env.kp, u_max=env.u_max)
-        graph = keys.NEIGHBOURS if getattr(env, "sparse", False) else keys.ADJACENCY  # the env's layout
+        graph = env.graph_key
         self.graph_key = graph
         self.in_keys = list(dict.fromkeys([*policy.in_keys, keys.POSITIONS, keys.VELOCITIES, graph]))
         self.out_keys = list(dict.fromkeys([*policy.out_keys, keys.ACTION, keys.SHIELD_CHANGED]))

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -27,10 +28,18 @@ from swarm_rl import keys
 from swarm_rl.envs import checks, rewards
 from swarm_rl.core import blocks
 from swarm_rl.core.dynamics import clip_norm, double_integrator, pd_control
-from swarm_rl.core.geometry import is_connected
+from swarm_rl.core.geometry import is_connected, visible_bins
 from swarm_rl.core.records import BinGeometry, Gains
-from swarm_rl.core.neighbours import is_connected_lists, widen_lists
+from swarm_rl.core.neighbours import is_connected_lists, neighbour_view, widen_lists
 from swarm_rl.core.links import link_keeping_actions, nearest_allowed
+
+class AgentsView(NamedTuple):
+    """What every agent sees of the others, in the env's layout (:attr:`SwarmEnv.sparse`)."""
+
+    counts: torch.Tensor  # [n, K, P] float32, visible neighbours per bin
+    graph: torch.Tensor  # [n, K, K] bool adjacency, or [n, K, D] int64 neighbour lists padded with K
+    bins: torch.Tensor  # the bin of each entry of graph, P where unseen or padding
+
 
 NEIGHBOUR_LAYOUTS = ("dense", "sparse", "auto")
 AUTO_SPARSE_FROM = 200  # "auto": the sparse layout from this many agents on (benchmarks/env_throughput.py)
@@ -157,6 +166,13 @@ class SwarmEnv(EnvBase):
     u_max = property(lambda self: self.gains.u_max, doc="force limit (:attr:`gains`)")
     dt = property(lambda self: self.gains.dt, doc="integration step (:attr:`gains`)")
 
+    @property
+    def graph_key(self) -> tuple[str, str]:
+        """Where the agents' graph sits in this env's output: :data:`~swarm_rl.keys.ADJACENCY`
+        (dense layout) or :data:`~swarm_rl.keys.NEIGHBOURS` (sparse). A law that reads the
+        graph takes it from here."""
+        return keys.NEIGHBOURS if self.sparse else keys.ADJACENCY
+
     # ----- task hooks --------------------------------------------------------------
     @property
     def swarm_radius(self) -> float:
@@ -183,12 +199,29 @@ class SwarmEnv(EnvBase):
         """[n] bool: may this sampled state start an episode?"""
         raise NotImplementedError
 
-    def _observe(self, state: TensorDict, failed: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        """Per-agent ``observation``, ``adjacency``, ``neighbour_bins`` (sparse layout:
-        ``neighbours`` and ``neighbour_bins``, :attr:`sparse`); ``goal`` ([n] bool);
-        and the task's root metrics (each [n, 1]) of a batch of states. ``failed`` [n, K]
-        marks failed agents (tasks with ``supports_failures`` only)."""
+    def _features(self, state: TensorDict, agents: AgentsView, failed: torch.Tensor | None = None) -> dict:
+        """What the task sees of a batch of states: the per-agent ``observation`` [n, K, obs]
+        (its blocks, e.g. ``agents.counts`` first), ``goal`` ([n] bool) and the task's root
+        metrics (each [n, 1]). ``agents`` is the agents' graph in the env's layout, already
+        binned (:class:`AgentsView`); ``failed`` [n, K] marks failed agents (tasks with
+        ``supports_failures`` only). Nothing here depends on the layout."""
         raise NotImplementedError
+
+    def _observe(self, state: TensorDict, failed: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """:meth:`_features` and the graph in the env's layout: ``adjacency`` and
+        ``neighbour_bins`` [n, K, K] (dense), or ``neighbours`` and ``neighbour_bins``
+        [n, K, D] (sparse, :attr:`sparse`)."""
+        agents = self._agents_view(state["positions"])
+        features = self._features(state, agents, failed)
+        return {**features, self.graph_key[-1]: agents.graph, keys.NEIGHBOUR_BINS[-1]: agents.bins}
+
+    def _agents_view(self, positions: torch.Tensor) -> AgentsView:
+        """The agents' graph of [n, K, 2] positions in the env's layout."""
+        if self.sparse:
+            view = neighbour_view(positions, **self.geometry.as_dict())
+            return AgentsView(view.counts, view.neighbours, view.bins)
+        view = visible_bins(positions, **self.geometry.as_dict())
+        return AgentsView(view.counts, view.visible, view.bins)
 
     def _expert(self, state: TensorDict, failed: torch.Tensor | None = None) -> torch.Tensor:
         raise NotImplementedError

@@ -12,14 +12,8 @@ from swarm_rl import keys
 from swarm_rl.envs._base import SwarmEnv
 from swarm_rl.envs.checks import non_negative, positive
 from swarm_rl.core.dynamics import pd_control, repulsion
-from swarm_rl.core.geometry import (
-    edge_bins_and_counts,
-    is_connected,
-    pairwise_squared_distances,
-    visibility,
-    visible_bins,
-)
-from swarm_rl.core.neighbours import cover_counts, is_connected_pairs, neighbour_view, radius_pairs, within
+from swarm_rl.core.geometry import edge_bins_and_counts
+from swarm_rl.core.neighbours import cover_counts, is_connected_pairs, radius_pairs, within
 from swarm_rl.envs.rewards import assignment_reward
 from swarm_rl.envs.starts import sample_disc
 from swarm_rl.experts.laws import warm_assignment_expert
@@ -102,39 +96,15 @@ class ParticleAssignmentEnv(SwarmEnv):
 
     def _acceptable(self, state, obs) -> torch.Tensor:
         targets = state["targets"]
-        if self.sparse:
-            pairs = radius_pairs(targets, radius=self.d_lim)
-            targets_connected = is_connected_pairs(pairs, batch=tuple(targets.shape[:-2]), num_agents=self.num_agents)
-        else:
-            target_graph = visibility(pairwise_squared_distances(targets), self.d_lim, exclude_self=True)
-            targets_connected = is_connected(target_graph)
+        pairs = radius_pairs(targets, radius=self.d_lim)
+        targets_connected = is_connected_pairs(pairs, batch=tuple(targets.shape[:-2]), num_agents=self.num_agents)
         sees_target = obs["observation"][..., self.num_bins :].sum((-2, -1)) > 0
         return self._connected(obs) & targets_connected & sees_target & ~obs["goal"]
 
-    def _observe(self, state: TensorDict, failed: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        if self.sparse:
-            return self._observe_sparse(state)
-        geometry = self.geometry.as_dict()
-        agents = visible_bins(state["positions"], **geometry)  # [B, K, K] graph, [B, K, P] counts
-        sq_t = pairwise_squared_distances(state["positions"], state["targets"])  # [B, K, M]
-        covered = (sq_t < self.eps * self.eps).any(-2)  # [B, M]
-        targets = visible_bins(
-            state["positions"], state["targets"], **geometry, squared_distances=sq_t,
-            groups=(~covered).long(), num_groups=2,
-        )  # counts [B, K, 2P]: covered targets per bin, then uncovered ones
-        return {
-            "observation": torch.cat([agents.counts, targets.counts], dim=-1),
-            "adjacency": agents.visible,
-            "neighbour_bins": agents.bins,
-            "num_covered": covered.sum(-1, keepdim=True),
-            "goal": covered.all(-1),
-        }
-
-    def _observe_sparse(self, state: TensorDict) -> dict[str, torch.Tensor]:
-        """:meth:`_observe` from cell lists: the agents' neighbour lists, and the agent-target
-        pairs within ``max(d_lim, eps)`` for the cover test and the target counts."""
+    def _features(self, state: TensorDict, agents, failed: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """The neighbour counts, then the covered and the uncovered targets per bin, from the
+        agent-target pairs within ``max(d_lim, eps)`` (a cell list: no ``K x M`` tensor)."""
         positions, targets = state["positions"], state["targets"]
-        agents = neighbour_view(positions, **self.geometry.as_dict())
         geometry = {"r_in": self.r_in, "num_sectors": self.num_sectors}
         near = radius_pairs(positions, targets, radius=max(self.d_lim, self.eps))
         n, k = positions.shape[0], self.num_agents
@@ -144,8 +114,6 @@ class ParticleAssignmentEnv(SwarmEnv):
                                          groups=(~covered).long(), num_groups=2)
         return {
             "observation": torch.cat([agents.counts, counts.view(n, k, -1)], dim=-1),
-            "neighbours": agents.neighbours,
-            "neighbour_bins": agents.bins,
             "num_covered": covered.sum(-1, keepdim=True),
             "goal": covered.all(-1),
         }
@@ -153,7 +121,7 @@ class ParticleAssignmentEnv(SwarmEnv):
     def _control(self, state: TensorDict, offsets: torch.Tensor) -> torch.Tensor:
         pd = pd_control(offsets, state["velocities"], kp=self.kp, kd=self.kd)
         return pd + repulsion(
-            state["positions"], safety_radius=self.safety_radius, gain=self.repulsion_gain, sparse=self.sparse
+            state["positions"], safety_radius=self.safety_radius, gain=self.repulsion_gain
         )
 
     def _reward(self, state, obs, terminated, previous) -> torch.Tensor:

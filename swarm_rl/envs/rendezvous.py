@@ -8,8 +8,7 @@ from torchrl.data import Unbounded
 
 from swarm_rl.envs._base import SwarmEnv
 from swarm_rl.envs.checks import non_negative
-from swarm_rl.core.geometry import visible_bins
-from swarm_rl.core.neighbours import diameter_sparse, neighbour_view
+from swarm_rl.core.neighbours import diameter_sparse
 from swarm_rl.envs.rewards import rendezvous_reward
 from swarm_rl.envs.starts import check_patch_of, check_start, sample_swarm
 from swarm_rl.experts.laws import rendezvous_expert
@@ -73,35 +72,12 @@ class RendezvousEnv(SwarmEnv):
     def _acceptable(self, state, obs) -> torch.Tensor:
         return self._connected(obs) & ~obs["goal"]
 
-    def _observe(self, state: TensorDict, failed: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        if self.sparse:
-            return self._observe_sparse(state, failed)
-        view = visible_bins(
-            state["positions"], **self.geometry.as_dict()
-        )
-        sq = view.squared_distances  # [B, K, K]
-        if failed is not None:  # the diameter of the agents still working
-            working = ~failed
-            sq = torch.where(working.unsqueeze(-1) & working.unsqueeze(-2), sq, 0.0)
-        diameter = sq.flatten(-2).amax(-1).sqrt()  # [B]
+    def _features(self, state: TensorDict, agents, failed: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """The neighbour counts, and the diameter of the agents still working (the rim's
+        pairs, :func:`~swarm_rl.core.neighbours.diameter_sparse`: no ``K x K`` tensor)."""
+        diameter = diameter_sparse(state["positions"], None if failed is None else ~failed)  # [B]
         return {
-            "observation": view.counts,  # [B, K, P]
-            "adjacency": view.visible,  # [B, K, K]
-            "neighbour_bins": view.bins,  # [B, K, K]
-            "diameter": diameter.unsqueeze(-1),
-            "goal": diameter <= self.eps,
-        }
-
-    def _observe_sparse(self, state: TensorDict, failed: torch.Tensor | None) -> dict[str, torch.Tensor]:
-        """:meth:`_observe` without ``K x K`` tensors: neighbour lists and the diameter of the
-        agents on the rim (:func:`~swarm_rl.core.neighbours.diameter_sparse`)."""
-        positions = state["positions"]
-        view = neighbour_view(positions, **self.geometry.as_dict())
-        diameter = diameter_sparse(positions, None if failed is None else ~failed)  # [B]
-        return {
-            "observation": view.counts,  # [B, K, P]
-            "neighbours": view.neighbours,  # [B, K, D]
-            "neighbour_bins": view.bins,  # [B, K, D]
+            "observation": agents.counts,  # [B, K, P]
             "diameter": diameter.unsqueeze(-1),
             "goal": diameter <= self.eps,
         }

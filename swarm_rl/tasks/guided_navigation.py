@@ -34,8 +34,7 @@ from tensordict import TensorDict
 from torchrl.data import Binary, Unbounded
 
 from swarm_rl import keys
-from swarm_rl.core.geometry import nearest_action, radial_bins, squared_norm, visible_bins
-from swarm_rl.core.neighbours import neighbour_view
+from swarm_rl.core.geometry import nearest_action, radial_bins, squared_norm
 from swarm_rl.envs._base import SwarmEnv
 from swarm_rl.envs.checks import non_negative, positive
 from swarm_rl.envs.starts import check_patch_of, check_start, sample_swarm
@@ -162,23 +161,15 @@ class GuidedNavigationEnv(SwarmEnv):
     def _acceptable(self, state, obs) -> torch.Tensor:
         return self._connected(obs) & ~obs["goal"]
 
-    def _observe(self, state: TensorDict, failed: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    def _features(self, state: TensorDict, agents, failed: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         positions, goal = state["positions"], state["goal"]
-        geometry = self.geometry.as_dict()
-        if self.sparse:
-            view = neighbour_view(positions, **geometry)
-            graph = {"neighbours": view.neighbours, "neighbour_bins": view.bins}
-        else:
-            view = visible_bins(positions, **geometry)
-            graph = {"adjacency": view.visible, "neighbour_bins": view.bins}
         offset = goal.unsqueeze(-2) - positions  # [n, K, 2]
         goal_bin = radial_bins(offset, r_in=self.r_in, num_sectors=self.num_sectors)  # [n, K]
         sees_goal = torch.nn.functional.one_hot(goal_bin, self.num_bins).to(torch.float32)
         sees_goal = sees_goal * state["informed"].unsqueeze(-1)  # [n, K, P]
         arrived = squared_norm(offset) <= self.eps * self.eps  # [n, K]
         return {
-            "observation": torch.cat([view.counts, sees_goal], dim=-1),
-            **graph,
+            "observation": torch.cat([agents.counts, sees_goal], dim=-1),
             keys.NUM_ARRIVED: arrived.sum(-1, keepdim=True),
             "goal": arrived.all(-1),
         }

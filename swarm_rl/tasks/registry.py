@@ -92,8 +92,8 @@ def option_names(task: str) -> set[str]:
 
 def make_policy(name: str, env) -> LawPolicy:
     """The named control law of ``env``'s task (``env.task``), acting with its action
-    centres; on an env with the sparse layout (``env.sparse``) the laws read the neighbour
-    lists instead of the adjacency."""
+    centres; the laws read the graph where the env emits it (``env.graph_key``: the neighbour
+    lists instead of the adjacency on the sparse layout)."""
     available = get_task(env.task).policies
     if name not in available:
         raise ValueError(f"unknown policy {name!r} for task {env.task!r}; available: {', '.join(available)}")
@@ -120,7 +120,6 @@ def make_guard(policy, env) -> Guard:
 
 
 def _graph_keys(spec, env) -> tuple:
-    """A law's in-keys on ``env``: the neighbour lists for the adjacency on the sparse layout."""
-    if not getattr(env, "sparse", False):
-        return spec.in_keys
-    return tuple(keys.NEIGHBOURS if key == keys.ADJACENCY else key for key in spec.in_keys)
+    """A law's in-keys on ``env``: its graph (:attr:`~swarm_rl.envs.SwarmEnv.graph_key`) for
+    the adjacency."""
+    return tuple(env.graph_key if key == keys.ADJACENCY else key for key in spec.in_keys)
