@@ -7,6 +7,8 @@ import ast
 from collections import defaultdict
 from pathlib import Path
 
+import pytest
+
 PACKAGE = Path(__file__).resolve().parents[1] / "swarm_rl"
 
 
@@ -92,3 +94,16 @@ def test_no_task_reads_the_graph_layout():
                for number, line in enumerate(path.read_text().splitlines(), 1)
                if ".sparse" in line or "neighbours=" in line]
     assert not readers, f"task code reads the layout option: {readers}"
+
+
+def test_the_top_level_names_are_the_objects_of_their_homes():
+    import importlib
+
+    import swarm_rl
+
+    for name in swarm_rl.__all__:
+        home = importlib.import_module(swarm_rl._HOMES[name])
+        assert getattr(swarm_rl, name) is getattr(home, name), name
+    assert "make_env" in dir(swarm_rl)
+    with pytest.raises(AttributeError, match="no attribute 'nothing_here'"):
+        swarm_rl.nothing_here  # noqa: B018

@@ -79,3 +79,13 @@ def test_the_ray_extra_and_everything_it_installs_are_pinned():
                 dependency = re.split(r"[<>=!~\[ ;]", requirement)[0].lower().replace("_", "-")
                 assert dependency in pins, f"{dependency} (required by {name}) is not pinned in constraints.txt"
                 todo += [dependency] if dependency not in seen else []
+
+
+def test_the_readme_tour_runs_as_written(monkeypatch):
+    section = (ROOT / "README.md").read_text().split("## A short tour", 1)[1]
+    code = re.search(r"```python\n(.*?)```", section, flags=re.S).group(1)
+    monkeypatch.chdir(ROOT)  # its checkpoint path is relative to the repository
+    namespace = {}
+    exec(compile(code, "README.md: A short tour", "exec"), namespace)
+    assert namespace["td"]["agents", "observation"].shape == (32, 20, 9)
+    assert namespace["episodes"].times.shape == (32,)
