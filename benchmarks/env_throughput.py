@@ -39,7 +39,7 @@ def _measure(task: str, k: int, b: int, labels: bool, layout: str, seconds: floa
     env = make_env(task, num_agents=k, batch_size=[b], seed=0, expert_labels=labels, neighbours=layout,
                    device=device)
     if cold_expert:  # the expert as it was before its warm start: one cold solve per swarm and step
-        from swarm_rl.experts.laws import assignment_expert
+        from swarm_rl.tasks.particle_assignment import assignment_expert
 
         env._expert_entries = lambda state, failed, previous: {
             keys.EXPERT_ACTION: assignment_expert(state["positions"], state["targets"], env.action_centres)}

@@ -4,8 +4,9 @@ The names most programs need, importable from here (each is loaded on first use,
 ``import swarm_rl`` stays cheap); every one also lives in its own module:
 
     make_env, make_policy, register, Task, LawSpec    swarm_rl.tasks
-    SwarmEnv, RendezvousEnv, ParticleAssignmentEnv     swarm_rl.envs
-    GuidedNavigationEnv                                swarm_rl.tasks
+    SwarmEnv                                           swarm_rl.envs
+    RendezvousEnv, ParticleAssignmentEnv               swarm_rl.tasks.rendezvous, .particle_assignment
+    GuidedNavigationEnv                                swarm_rl.tasks.guided_navigation
     evaluate, run_episodes                             swarm_rl.evaluation
     load_learned_policy, resolve_policy                swarm_rl.evaluation.policies
     ConnectivityShield                                 swarm_rl.deploy
@@ -18,8 +19,9 @@ import importlib
 
 _HOMES = {
     "make_env": "swarm_rl.tasks", "make_policy": "swarm_rl.tasks", "register": "swarm_rl.tasks",
-    "Task": "swarm_rl.tasks", "LawSpec": "swarm_rl.tasks", "GuidedNavigationEnv": "swarm_rl.tasks",
-    "SwarmEnv": "swarm_rl.envs", "RendezvousEnv": "swarm_rl.envs", "ParticleAssignmentEnv": "swarm_rl.envs",
+    "Task": "swarm_rl.tasks", "LawSpec": "swarm_rl.tasks", "SwarmEnv": "swarm_rl.envs",
+    "RendezvousEnv": "swarm_rl.tasks.rendezvous", "ParticleAssignmentEnv": "swarm_rl.tasks.particle_assignment",
+    "GuidedNavigationEnv": "swarm_rl.tasks.guided_navigation",
     "evaluate": "swarm_rl.evaluation", "run_episodes": "swarm_rl.evaluation",
     "load_learned_policy": "swarm_rl.evaluation.policies", "resolve_policy": "swarm_rl.evaluation.policies",
     "ConnectivityShield": "swarm_rl.deploy",

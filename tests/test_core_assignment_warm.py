@@ -133,7 +133,7 @@ def _cold_plan(td) -> torch.Tensor:
 
 @pytest.mark.parametrize("k", [6, 40])
 def test_env_expert_labels_equal_the_cold_expert_on_a_seeded_rollout(k):
-    from swarm_rl.experts.laws import assignment_expert
+    from swarm_rl.tasks.particle_assignment import assignment_expert
 
     env = make_env("particle_assignment", num_agents=k, batch_size=[3], seed=5, horizon=9)
     gen = torch.Generator().manual_seed(0)

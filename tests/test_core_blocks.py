@@ -8,7 +8,7 @@ from torchrl.envs.utils import step_mdp
 
 from swarm_rl import keys
 from swarm_rl.core.blocks import RANGE_STEPS, agent_ranges, previous_action, range_steps
-from swarm_rl.envs import RendezvousEnv
+from swarm_rl.tasks import RendezvousEnv
 from swarm_rl.tasks import make_env
 from swarm_rl.trainers.config import load_config
 

@@ -17,7 +17,7 @@ from torchrl.envs import Compose, InitTracker, TransformedEnv
 from swarm_rl import keys
 from swarm_rl.cli import main as cli
 from swarm_rl.devices import PACKAGE_DIR, check_device, strict_device
-from swarm_rl.envs import RendezvousEnv
+from swarm_rl.tasks import RendezvousEnv
 from swarm_rl.tasks import make_env, task_names
 from swarm_rl.core.geometry import visible_bins
 from swarm_rl.evaluation import evaluate

@@ -1,7 +1,7 @@
 import torch
 
 from swarm_rl import keys
-from swarm_rl.envs import RendezvousEnv
+from swarm_rl.tasks import RendezvousEnv
 from swarm_rl.core.dynamics import clip_norm, double_integrator, pd_control, repulsion
 
 

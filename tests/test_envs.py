@@ -7,7 +7,7 @@ from torchrl.envs import ParallelEnv, SerialEnv
 from torchrl.envs.utils import check_env_specs
 
 from swarm_rl import keys
-from swarm_rl.envs import ParticleAssignmentEnv, RendezvousEnv
+from swarm_rl.tasks import ParticleAssignmentEnv, RendezvousEnv
 from swarm_rl.tasks import make_env, make_policy
 from swarm_rl.envs.starts import sample_disc, sample_patch
 from swarm_rl.core.geometry import is_connected, pairwise_squared_distances, visibility

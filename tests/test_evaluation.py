@@ -8,7 +8,7 @@ from PIL import Image
 
 from swarm_rl import keys
 from swarm_rl.cli import main
-from swarm_rl.envs import RendezvousEnv
+from swarm_rl.tasks import RendezvousEnv
 from swarm_rl.evaluation import COLUMNS, evaluate, format_table, summarize, write_results
 from swarm_rl.tasks import make_policy
 

@@ -121,7 +121,7 @@ def test_the_expert_plans_for_the_working_agents():
     env = TransformedEnv(_env(k=10), AgentFailure(fraction=0.3, at_step=0, seed=1))
     policy = make_policy("centralized", env)
     td = env.reset()
-    from swarm_rl.experts.laws import rendezvous_expert
+    from swarm_rl.tasks.rendezvous import rendezvous_expert
 
     expected = rendezvous_expert(td[keys.POSITIONS], env.action_centres, failed=td[keys.FAILED])
     assert torch.equal(policy(td)[keys.ACTION], expected)
@@ -131,7 +131,7 @@ def test_the_expert_plans_for_the_working_agents():
 def test_agents_failing_at_the_start_are_left_out_from_the_reset_on():
     env = TransformedEnv(_env(k=10), AgentFailure(fraction=0.3, at_step=0, seed=4))
     td = env.reset()
-    from swarm_rl.experts.laws import rendezvous_expert
+    from swarm_rl.tasks.rendezvous import rendezvous_expert
 
     assert td[keys.FAILED].sum(-1).eq(3).all()
     assert torch.equal(td[keys.EXPERT_ACTION], rendezvous_expert(td[keys.POSITIONS], env.action_centres,
@@ -179,7 +179,7 @@ def test_cli_evaluates_under_faults(tmp_path, capsys):
 
 def test_distributed_laws_read_the_measured_offsets_when_given():
     from swarm_rl.core.geometry import relative_positions
-    from swarm_rl.experts.laws import averaging_law, circumcenter_law
+    from swarm_rl.tasks.rendezvous import averaging_law, circumcenter_law
 
     td = _env(k=8).reset()
     positions, adjacency = td[keys.POSITIONS], td[keys.ADJACENCY]

@@ -5,7 +5,7 @@ from torchrl.envs import Compose, InitTracker, TransformedEnv
 
 from swarm_rl import keys
 from swarm_rl.cli import main as cli
-from swarm_rl.envs import RendezvousEnv
+from swarm_rl.tasks import RendezvousEnv
 from swarm_rl.evaluation.policies import load_learned_policy
 from swarm_rl.modules.critic import CentralizedCritic, make_critic
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor, make_primer

@@ -11,11 +11,13 @@ from torchrl.envs.utils import step_mdp
 from swarm_rl import keys
 from swarm_rl.core.geometry import nearest_action
 from swarm_rl.core.neighbours import neighbour_view
-from swarm_rl.envs import ParticleAssignmentEnv, RendezvousEnv
+from swarm_rl.tasks import ParticleAssignmentEnv, RendezvousEnv
 from swarm_rl.evaluation import evaluate
 from swarm_rl.evaluation.policies import resolve_policy
-from swarm_rl.deploy.guard import Guard, assignment_guard, hold_action, rendezvous_guard
-from swarm_rl.experts.laws import circumcenter_law
+from swarm_rl.deploy.guard import Guard, hold_action
+from swarm_rl.tasks.particle_assignment import assignment_guard
+from swarm_rl.tasks.rendezvous import rendezvous_guard
+from swarm_rl.tasks.rendezvous import circumcenter_law
 from swarm_rl.deploy.shield import ConnectivityShield
 from swarm_rl.tasks import make_env
 

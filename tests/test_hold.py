@@ -3,7 +3,7 @@ import math
 import pytest
 import torch
 
-from swarm_rl.envs import RendezvousEnv
+from swarm_rl.tasks import RendezvousEnv
 from swarm_rl.evaluation import run_episodes
 from swarm_rl.evaluation.hold import hold_outcome, summarize_hold
 from swarm_rl.tasks import make_policy

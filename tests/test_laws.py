@@ -10,15 +10,11 @@ import pytest
 import torch
 
 from swarm_rl import keys
-from swarm_rl.envs import ParticleAssignmentEnv, RendezvousEnv
+from swarm_rl.tasks import ParticleAssignmentEnv, RendezvousEnv
 from swarm_rl.core.geometry import action_centres
 from swarm_rl.evaluation import run_episodes
-from swarm_rl.experts.laws import (
-    assignment_expert,
-    averaging_law,
-    circumcenter_law,
-    rendezvous_expert,
-)
+from swarm_rl.tasks.particle_assignment import assignment_expert
+from swarm_rl.tasks.rendezvous import averaging_law, circumcenter_law, rendezvous_expert
 from swarm_rl.tasks import make_policy
 
 D_LIM = 1.0

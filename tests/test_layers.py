@@ -13,7 +13,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "swarm_rl"
 
 
 def _part(module: str) -> str | None:
-    """``swarm_rl.envs.rendezvous`` -> ``envs``; ``swarm_rl`` itself -> None."""
+    """``swarm_rl.envs.starts`` -> ``envs``; ``swarm_rl`` itself -> None."""
     parts = module.split(".")
     return parts[1] if len(parts) > 1 else None
 
@@ -88,8 +88,7 @@ def test_the_cycle_finder_finds_a_planted_cycle():
 
 def test_no_task_reads_the_graph_layout():
     """SwarmEnv owns the layout: a task's env and laws work on whatever graph it is handed."""
-    task_files = [*(PACKAGE / "tasks").rglob("*.py"), PACKAGE / "envs" / "rendezvous.py",
-                  PACKAGE / "envs" / "particle_assignment.py"]
+    task_files = list((PACKAGE / "tasks").rglob("*.py"))
     readers = [f"{path.relative_to(PACKAGE.parent)}:{number}" for path in task_files
                for number, line in enumerate(path.read_text().splitlines(), 1)
                if ".sparse" in line or "neighbours=" in line]

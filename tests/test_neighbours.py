@@ -17,7 +17,7 @@ from swarm_rl.core.neighbours import (
     neighbour_view,
     radius_pairs,
 )
-from swarm_rl.experts.laws import averaging_law, circumcenter_law
+from swarm_rl.tasks.rendezvous import averaging_law, circumcenter_law
 from swarm_rl.modules.channel import MessageChannel
 from swarm_rl.modules.policy import DistributedPolicyNet
 from swarm_rl.modules.routing import route

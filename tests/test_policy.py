@@ -3,7 +3,7 @@ import torch
 from tensordict import TensorDict
 
 from swarm_rl import keys
-from swarm_rl.envs import ParticleAssignmentEnv, RendezvousEnv
+from swarm_rl.tasks import ParticleAssignmentEnv, RendezvousEnv
 from swarm_rl.core.geometry import visible_bins
 from swarm_rl.evaluation import run_episodes
 from swarm_rl.modules.policy import make_actor

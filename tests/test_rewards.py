@@ -2,7 +2,7 @@ import pytest
 import torch
 
 from swarm_rl import keys
-from swarm_rl.envs import ParticleAssignmentEnv, RendezvousEnv
+from swarm_rl.tasks import ParticleAssignmentEnv, RendezvousEnv
 from swarm_rl.envs.rewards import (
     assignment_reward, collision_pairs, newly_covered, rendezvous_reward, step_penalty,
 )

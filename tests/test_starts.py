@@ -5,7 +5,7 @@ import torch
 
 from swarm_rl import keys
 from swarm_rl.cli import env_options, main
-from swarm_rl.envs import RendezvousEnv
+from swarm_rl.tasks import RendezvousEnv
 from swarm_rl.core.geometry import diameter, is_connected, pairwise_squared_distances, visibility
 from swarm_rl.envs.starts import (
     START_FAMILIES, START_OPTIONS, START_SAMPLERS, blob_sigma, sample_disc, sample_mixed, sample_start,

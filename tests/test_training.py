@@ -5,7 +5,7 @@ import torch
 
 from swarm_rl import keys
 from swarm_rl.cli import main as cli
-from swarm_rl.envs import ParticleAssignmentEnv, RendezvousEnv
+from swarm_rl.tasks import ParticleAssignmentEnv, RendezvousEnv
 from swarm_rl.evaluation.policies import load_learned_policy
 from swarm_rl.io import checkpoint as ckpt
 from swarm_rl.trainers import run as run_module

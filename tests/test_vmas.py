@@ -8,7 +8,7 @@ import torch
 from torchrl.envs.utils import check_env_specs, step_mdp
 
 from swarm_rl import keys
-from swarm_rl.envs import RendezvousEnv
+from swarm_rl.tasks import RendezvousEnv
 from swarm_rl.evaluation.policies import load_learned_policy
 
 pytest.importorskip("vmas")

@@ -1,11 +1,9 @@
-"""Batched TorchRL environments: the shared swarm machinery and the paper's two tasks.
-
-Build one by task name with :func:`swarm_rl.tasks.make_env` (the registry of tasks).
+"""The shared swarm machinery: :class:`SwarmEnv` (batching, partial resets, dynamics, the
+graph layouts, observation blocks) and the start families. The task envs live in their
+homes under :mod:`swarm_rl.tasks`; build one by name with :func:`swarm_rl.tasks.make_env`.
 """
 
-from swarm_rl.envs._base import SwarmEnv
-from swarm_rl.envs.particle_assignment import ParticleAssignmentEnv
-from swarm_rl.envs.rendezvous import RendezvousEnv
+from swarm_rl.envs._base import AgentsView, SwarmEnv
 from swarm_rl.envs.starts import START_FAMILIES, START_OPTIONS
 
-__all__ = ["SwarmEnv", "RendezvousEnv", "ParticleAssignmentEnv", "START_FAMILIES", "START_OPTIONS"]
+__all__ = ["SwarmEnv", "AgentsView", "START_FAMILIES", "START_OPTIONS"]

@@ -10,7 +10,7 @@ torchrl's ``VmasEnv`` and composes this package's transforms on top:
              ->  ExpertLabels (optional)
              ->  WaypointController (discrete waypoint -> PD force, VMAS's continuous action)
 
-so that a checkpoint trained on :class:`~swarm_rl.envs.RendezvousEnv` acts unchanged
+so that a checkpoint trained on :class:`~swarm_rl.tasks.RendezvousEnv` acts unchanged
 (``vmas_policy``). Requires ``pip install swarm-rl[vmas]``.
 """
 

@@ -38,7 +38,8 @@ from swarm_rl.core.geometry import nearest_action, radial_bins, squared_norm
 from swarm_rl.envs._base import SwarmEnv
 from swarm_rl.envs.checks import non_negative, positive
 from swarm_rl.envs.starts import check_patch_of, check_start, sample_swarm
-from swarm_rl.experts.laws import averaging_law, local_view, seen_values
+from swarm_rl.experts.laws import local_view, seen_values
+from swarm_rl.tasks.rendezvous.laws import averaging_law
 from swarm_rl.core.links import link_keeping_actions
 from swarm_rl.tasks.base import CONFIG_DIR, LawSpec, Task
 
@@ -65,7 +66,7 @@ def guided_expert(positions: torch.Tensor, velocities: torch.Tensor, goal: torch
 def local_law(positions: torch.Tensor, graph: torch.Tensor, goal: torch.Tensor, informed: torch.Tensor,
               centres: torch.Tensor) -> torch.Tensor:
     """Informed agents head for the goal; the others for the mean of themselves and their
-    visible neighbours (:func:`~swarm_rl.experts.laws.averaging_law`). No messages.
+    visible neighbours (:func:`~swarm_rl.tasks.rendezvous.averaging_law`). No messages.
 
     positions [*B, K, 2], graph [*B, K, K] bool or [*B, K, D], goal [*B, 2], informed
     [*B, K] bool, centres [P, 2] -> [*B, K]
@@ -115,7 +116,7 @@ class GuidedNavigationEnv(SwarmEnv):
         goal_distance: the goal's distance from the start's centroid, in start radii
             (:meth:`SwarmEnv.disc_radius_for`; default 2.0, one radius beyond the disc).
         start, patch_of: the start's family and patch size, as in
-            :class:`~swarm_rl.envs.RendezvousEnv` (default the disc).
+            :class:`~swarm_rl.tasks.RendezvousEnv` (default the disc).
         **kwargs: see :class:`~swarm_rl.envs._base.SwarmEnv`.
     """
 

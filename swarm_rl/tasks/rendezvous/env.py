@@ -11,7 +11,7 @@ from swarm_rl.envs.checks import non_negative
 from swarm_rl.core.neighbours import diameter_sparse
 from swarm_rl.envs.rewards import rendezvous_reward
 from swarm_rl.envs.starts import check_patch_of, check_start, sample_swarm
-from swarm_rl.experts.laws import rendezvous_expert
+from swarm_rl.tasks.rendezvous.laws import EXPERT
 
 
 class RendezvousEnv(SwarmEnv):
@@ -91,4 +91,4 @@ class RendezvousEnv(SwarmEnv):
         )
 
     def _expert(self, state: TensorDict, failed: torch.Tensor | None = None) -> torch.Tensor:
-        return rendezvous_expert(state["positions"], self.action_centres, failed=failed)
+        return EXPERT.law(state["positions"], self.action_centres, failed=failed)  # the record's expert

@@ -16,7 +16,7 @@ from swarm_rl.core.geometry import edge_bins_and_counts
 from swarm_rl.core.neighbours import cover_counts, is_connected_pairs, radius_pairs, within
 from swarm_rl.envs.rewards import assignment_reward
 from swarm_rl.envs.starts import sample_disc
-from swarm_rl.experts.laws import warm_assignment_expert
+from swarm_rl.tasks.particle_assignment.laws import warm_assignment_expert
 
 
 class ParticleAssignmentEnv(SwarmEnv):

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 from swarm_rl import keys
-from swarm_rl.envs.particle_assignment import ParticleAssignmentEnv
-from swarm_rl.deploy.guard import assignment_guard
-from swarm_rl.experts.laws import assignment_expert
 from swarm_rl.tasks.base import CONFIG_DIR, LawSpec, Task
+from swarm_rl.tasks.particle_assignment.env import ParticleAssignmentEnv
+from swarm_rl.tasks.particle_assignment.guard import assignment_guard
+from swarm_rl.tasks.particle_assignment.laws import EXPERT
 
 
 def overlay(ax, frame, env) -> str:
@@ -24,7 +24,7 @@ def overlay(ax, frame, env) -> str:
 TASK = Task(
     name="particle_assignment",
     env=ParticleAssignmentEnv,
-    expert=LawSpec(assignment_expert, (keys.POSITIONS, keys.TARGETS)),
+    expert=EXPERT,
     guard=LawSpec(assignment_guard, (keys.POSITIONS, keys.TARGETS, keys.ADJACENCY), params=("d_lim",)),
     observation_blocks=("agents", "covered_targets", "uncovered_targets"),
     time_name="t_PA",

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from swarm_rl import keys
 from swarm_rl.core.geometry import farthest_pair
-from swarm_rl.envs.rendezvous import RendezvousEnv
-from swarm_rl.deploy.guard import rendezvous_guard
-from swarm_rl.experts.laws import averaging_law, circumcenter_law, rendezvous_expert
 from swarm_rl.tasks.base import CONFIG_DIR, LawSpec, Task
+from swarm_rl.tasks.rendezvous.env import RendezvousEnv
+from swarm_rl.tasks.rendezvous.guard import rendezvous_guard
+from swarm_rl.tasks.rendezvous.laws import EXPERT, averaging_law, circumcenter_law
 
 _MEASURED = {"relative": keys.RELATIVE_POSITIONS}  # a noisy view replaces the exact offsets
 
@@ -23,7 +23,7 @@ def overlay(ax, frame, env) -> str:
 TASK = Task(
     name="rendezvous",
     env=RendezvousEnv,
-    expert=LawSpec(rendezvous_expert, (keys.POSITIONS,), {"failed": keys.FAILED}),
+    expert=EXPERT,
     baselines={
         "circumcenter": LawSpec(circumcenter_law, (keys.POSITIONS, keys.ADJACENCY), _MEASURED),
         "averaging": LawSpec(averaging_law, (keys.POSITIONS, keys.ADJACENCY), _MEASURED),
