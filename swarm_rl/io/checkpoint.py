@@ -144,11 +144,13 @@ def policy_payload(*, task: str, net: DistributedPolicyNet, env_params: dict, co
     }
 
 
+POLICY_FILE_FIELDS = ("format", "task", "net", "env_params", "state_dict", "config", "versions", "numerics",
+                      "iteration", "metrics")
+
+
 def export_policy(checkpoint: dict, path: str | Path) -> Path:
     """A small policy file (no optimizer, buffer or RNG state) from a training checkpoint."""
-    keep = ("format", "task", "net", "env_params", "state_dict", "config", "versions", "numerics", "iteration",
-            "metrics")
-    return save_atomic({k: checkpoint[k] for k in keep if k in checkpoint}, path)
+    return save_atomic({k: checkpoint[k] for k in POLICY_FILE_FIELDS if k in checkpoint}, path)
 
 
 def check_compatible(payload: dict, *, task: str, num_bins: int, obs_dim: int, comm_size: int | None = None,

@@ -54,6 +54,7 @@ class Run:
     logger: Any = None
     net: Any = None  # the network being trained ("learned" in evaluations), set by batches()
     bar: Any = None
+    saved: Any = None  # the policy fields of the last checkpoint this process wrote
 
     @classmethod
     def start(cls, cfg: DictConfig, *, resume: bool, expert_labels: bool, progress: bool = True) -> Run:
@@ -109,6 +110,7 @@ class Run:
         payload.update(iteration=iteration, metrics=metrics, optimizer=optimizer.state_dict(), **extra,
                        rng=ckpt.rng_state(self.env), workers=self.workers)
         ckpt.save_atomic(payload, self.checkpoint_path)
+        self.saved = {k: payload[k] for k in ckpt.POLICY_FILE_FIELDS if k in payload}  # finish() writes policy.pt
 
     def evaluate(self, agents: list[int], trials: int, policies: list[str], workers: int | str = 1) -> list[dict]:
         """Rows of ``policies`` (the trained network is ``"learned"``) on the run's evaluation
@@ -158,7 +160,8 @@ class Run:
         policies = [*cfg.eval.baselines, "learned", *([deployed] if wrappers else [])]
         rows = self.evaluate(list(cfg.eval.final_agents), cfg.eval.final_trials, policies, workers=workers)
         write_results(rows, self.out_dir / "eval")
-        ckpt.export_policy(ckpt.load(self.checkpoint_path), self.out_dir / "policy.pt")
+        last = self.saved if self.saved is not None else ckpt.load(self.checkpoint_path)  # a finished run resumed
+        ckpt.export_policy(last, self.out_dir / "policy.pt")  # the same fields either way
         print(format_table(rows))
         print(f"wrote {self.checkpoint_path}, {self.out_dir / 'policy.pt'} and {self.out_dir / 'eval'}")
         return rows
