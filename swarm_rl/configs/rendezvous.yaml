@@ -10,6 +10,11 @@
 #   of 64 segments each): a step of 100 swarms costs little more than one of 10, and
 #   collector.prefetch lets a worker process collect the next batch while the trainer
 #   updates on this one.
+# - env.observe adds two blocks to each agent's observation: how far the farthest neighbour
+#   in each bin is (which neighbours are about to leave its sight) and its own last action
+#   (its velocity follows from it); env.shield_labels has it imitate the expert as filtered
+#   by the connectivity shield. Together they teach the policy to keep the swarm's links
+#   itself (docs/experiments.md: what makes the policy alone keep the swarm together).
 # - The final table also runs the policy behind the connectivity shield and the guard
 #   (eval.shield, eval.guard: the row shield:guard:learned); training is unchanged.
 # docs/benchmarks.md (Training speed) has what this recipe measured; every field is documented
@@ -22,6 +27,8 @@ env:
   num_envs: 100
   patch_of: 100
   goal_hold: 20
+  observe: [agent_ranges, previous_action]
+  shield_labels: true
 model:
   hidden: [32, 32]
   aggregate: concat
