@@ -17,35 +17,26 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
+from torchrl.data import Unbounded
 from torchrl.envs import EnvBase
 
 from swarm_rl import keys
 from swarm_rl.envs import checks, rewards
+from swarm_rl.envs.layout import AgentsView, GraphLayout
+from swarm_rl.envs.specs import make_specs
 from swarm_rl.core import blocks
 from swarm_rl.core.dynamics import clip_norm, double_integrator, pd_control
-from swarm_rl.core.geometry import is_connected, visible_bins
 from swarm_rl.core.records import BinGeometry, Gains
-from swarm_rl.core.neighbours import is_connected_lists, neighbour_view, widen_lists
 from swarm_rl.core.links import link_keeping_actions, nearest_allowed
-
-class AgentsView(NamedTuple):
-    """What every agent sees of the others, in the env's layout (:attr:`SwarmEnv.sparse`)."""
-
-    counts: torch.Tensor  # [n, K, P] float32, visible neighbours per bin
-    graph: torch.Tensor  # [n, K, K] bool adjacency, or [n, K, D] int64 neighbour lists padded with K
-    bins: torch.Tensor  # the bin of each entry of graph, P where unseen or padding
-
 
 NEIGHBOUR_LAYOUTS = ("dense", "sparse", "auto")
 AUTO_SPARSE_FROM = 200  # "auto": the sparse layout from this many agents on (benchmarks/env_throughput.py)
 
 
-class SwarmEnv(EnvBase):
+class SwarmEnv(GraphLayout, EnvBase):
     """Batched swarm of ``K`` double-integrator agents steered by discrete waypoints.
 
     Keyword Args:
@@ -147,7 +138,7 @@ class SwarmEnv(EnvBase):
         self.observe = checks.observation_blocks(observe)
         self.max_resample = max_resample
         self.action_centres = self.geometry.action_centres(self.device)
-        self._make_specs()
+        make_specs(self)
         self._physics: TensorDict | None = None
         self._last: TensorDict | None = None  # the last output, reused by partial resets
         self._pending: tuple[torch.Tensor, TensorDict, int] | None = None  # sparse: starts drawn at a step
@@ -165,13 +156,6 @@ class SwarmEnv(EnvBase):
     kd = property(lambda self: self.gains.kd, doc="PD gain on the velocity (:attr:`gains`)")
     u_max = property(lambda self: self.gains.u_max, doc="force limit (:attr:`gains`)")
     dt = property(lambda self: self.gains.dt, doc="integration step (:attr:`gains`)")
-
-    @property
-    def graph_key(self) -> tuple[str, str]:
-        """Where the agents' graph sits in this env's output: :data:`~swarm_rl.keys.ADJACENCY`
-        (dense layout) or :data:`~swarm_rl.keys.NEIGHBOURS` (sparse). A law that reads the
-        graph takes it from here."""
-        return keys.NEIGHBOURS if self.sparse else keys.ADJACENCY
 
     # ----- task hooks --------------------------------------------------------------
     @property
@@ -215,14 +199,6 @@ class SwarmEnv(EnvBase):
         features = self._features(state, agents, failed)
         return {**features, self.graph_key[-1]: agents.graph, keys.NEIGHBOUR_BINS[-1]: agents.bins}
 
-    def _agents_view(self, positions: torch.Tensor) -> AgentsView:
-        """The agents' graph of [n, K, 2] positions in the env's layout."""
-        if self.sparse:
-            view = neighbour_view(positions, **self.geometry.as_dict())
-            return AgentsView(view.counts, view.neighbours, view.bins)
-        view = visible_bins(positions, **self.geometry.as_dict())
-        return AgentsView(view.counts, view.visible, view.bins)
-
     def _expert(self, state: TensorDict, failed: torch.Tensor | None = None) -> torch.Tensor:
         raise NotImplementedError
 
@@ -242,10 +218,6 @@ class SwarmEnv(EnvBase):
         """[n, 1] team reward of arriving in ``state`` (metrics ``obs``) from the output
         ``previous`` (``None`` at a reset, where the reward is never emitted)."""
         return rewards.step_penalty(terminated, self.step_penalty)
-
-    def _connected(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        """[n] bool: is the agents' graph of each observed state connected (either layout)?"""
-        return is_connected_lists(obs["neighbours"]) if self.sparse else is_connected(obs["adjacency"])
 
     def _control(self, state: TensorDict, offsets: torch.Tensor) -> torch.Tensor:
         return pd_control(offsets, state["velocities"], kp=self.kp, kd=self.kd)
@@ -272,43 +244,6 @@ class SwarmEnv(EnvBase):
         """Task-specific root observation specs (unbatched)."""
         return {}
 
-    # ----- specs -------------------------------------------------------------------
-    def _make_specs(self) -> None:
-        k, p = self.num_agents, self.num_bins
-        high = max(k, blocks.RANGE_STEPS) if "agent_ranges" in self.observe else k
-        agents = {"observation": Bounded(0, high, shape=(k, self.observation_dim), dtype=torch.float32)}
-        if self.sparse:  # neighbour lists of a width D that changes with the swarm's degree
-            agents["neighbours"] = Categorical(k + 1, shape=(k, -1), dtype=torch.int64)
-            agents["neighbour_bins"] = Categorical(p + 1, shape=(k, -1), dtype=torch.int64)
-        else:
-            agents["adjacency"] = Binary(n=k, shape=(k, k), dtype=torch.bool)
-            agents["neighbour_bins"] = Categorical(p + 1, shape=(k, k), dtype=torch.int64)
-        if self.expert_labels:
-            agents["expert_action"] = Categorical(p, shape=(k,), dtype=torch.int64)
-        state = self._state_specs()
-        if "previous_action" in self.observe:
-            state["previous_action"] = Categorical(p, shape=(k,), dtype=torch.int64)
-        self._state_names = tuple(state)
-        observation = Composite(
-            agents=Composite(agents, shape=(k,)),
-            state=Composite(state),
-            step_count=Unbounded(shape=(1,), dtype=torch.int64),
-            **({keys.GOAL_STEPS: Unbounded(shape=(1,), dtype=torch.int64)} if self.goal_hold else {}),
-            **self._extra_specs(),
-        )
-        for key, spec in (self._expert_plan_specs() if self.expert_labels else {}).items():
-            observation[key] = spec
-        self.full_observation_spec_unbatched = observation
-        self.full_action_spec_unbatched = Composite(
-            agents=Composite(action=Categorical(p, shape=(k,), dtype=torch.int64), shape=(k,))
-        )
-        self.full_reward_spec_unbatched = Composite(
-            agents=Composite(reward=Unbounded(shape=(k, 1), dtype=torch.float32), shape=(k,))
-        )
-        self.full_done_spec_unbatched = Composite(
-            {name: Categorical(2, shape=(1,), dtype=torch.bool) for name in ("done", "terminated", "truncated")}
-        )
-
     # ----- seeding and sampling ----------------------------------------------------
     def _set_seed(self, seed: int | None) -> None:
         self.rng = torch.Generator(device="cpu")  # the same starts on every device
@@ -331,29 +266,6 @@ class SwarmEnv(EnvBase):
             "increase disc_radius's density (a smaller disc_radius) or max_resample"
         )
 
-    def _given_states(self, tensordict: TensorDictBase, rows: torch.Tensor) -> TensorDict:
-        """States passed to ``reset(td, set_state=True)``, validated."""
-        out = {}
-        for name, spec in self._state_specs().items():
-            key, shape = (keys.STATE, name), (*self.batch_size, *spec.shape)
-            value = tensordict.get(key, None)
-            if value is None:
-                if name != "velocities":
-                    raise ValueError(f"reset(set_state=True) needs {key!r} in the tensordict")
-                value = torch.zeros(shape, device=self.device)
-            value = torch.as_tensor(value, device=self.device)
-            if value.shape != shape:
-                raise ValueError(f"{key!r} must have shape {list(shape)}, got {list(value.shape)}")
-            if spec.dtype == torch.bool:
-                if value.dtype != torch.bool:
-                    raise ValueError(f"{key!r} must be a bool tensor, got dtype {value.dtype}")
-            else:
-                value = value.to(spec.dtype)
-                if not torch.isfinite(value).all():
-                    raise ValueError(f"{key!r} contains NaN or inf")
-            out[name] = value[rows]
-        return TensorDict(out, batch_size=[len(rows)], device=self.device)
-
     # ----- EnvBase API -------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
         b = self.batch_size[0]
@@ -366,7 +278,8 @@ class SwarmEnv(EnvBase):
         rows = reset.nonzero().squeeze(-1)
         pending, self._pending = self._pending, None
         if kwargs.get("set_state") and tensordict is not None and keys.POSITIONS in tensordict.keys(True):
-            fresh = self._given_states(tensordict, rows)
+            fresh = checks.given_states(tensordict, rows, self._state_specs(), batch_size=self.batch_size,
+                                       device=self.device)
         elif pending is not None and torch.equal(pending[0], rows):
             fresh = pending[1].clone()  # drawn when these episodes ended (see _draw_next_starts)
         else:
@@ -415,30 +328,6 @@ class SwarmEnv(EnvBase):
         out = self._output(physics, failed, previous=self._last)
         self._last = self._draw_next_starts(out) if self.sparse else out
         return self._last
-
-    def _draw_next_starts(self, out: TensorDict) -> TensorDict:
-        """Sparse layout: draw the next starts of the episodes that are done now and pad this
-        output's neighbour lists to their width too. TorchRL merges a partial reset's rows
-        into the step's output, which needs one list width, and the width of a start is only
-        known once it is drawn. The draws are those the reset would make, in the same order,
-        so both layouts see the same starts; the reset then uses them."""
-        rows = out["done"].reshape(-1).nonzero().squeeze(-1)
-        if not len(rows):
-            return out
-        if self._pending is None or not torch.equal(self._pending[0], rows):
-            fresh = self._sample_valid(len(rows))
-            self._pending = (rows, fresh, self._observe(fresh)["neighbours"].shape[-1])
-        return self._widened(out, width=self._pending[2])[0]
-
-    def _widened(self, *outputs: TensorDict, width: int = 0) -> list[TensorDict]:
-        """The outputs with their neighbour lists padded to the widest of them (or ``width``)."""
-        width = max(width, *(out[keys.NEIGHBOURS].shape[-1] for out in outputs))
-        widened = []
-        for out in outputs:
-            lists = widen_lists(out[keys.NEIGHBOURS], out[keys.NEIGHBOUR_BINS], width=width,
-                                num_agents=self.num_agents, num_bins=self.num_bins)
-            widened.append(out.update(dict(zip((keys.NEIGHBOURS, keys.NEIGHBOUR_BINS), lists))))
-        return widened
 
     def _failures(self, tensordict: TensorDictBase | None) -> torch.Tensor | None:
         """The failure steps [B, K] handed in with a reset or a step, if any."""

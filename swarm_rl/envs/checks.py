@@ -71,3 +71,31 @@ def checked_failures(
     if failure_step.shape != shape:
         raise ValueError(f"{key!r} must have shape {list(shape)}, got {list(failure_step.shape)}")
     return failure_step
+
+
+def given_states(tensordict, rows: torch.Tensor, specs: dict, *, batch_size, device):
+    """The states passed to ``reset(td, set_state=True)`` for ``rows``, one entry per state
+    spec (unbatched ``specs``; velocities default to rest), each checked for its shape,
+    dtype and finite values."""
+    from tensordict import TensorDict
+
+    out = {}
+    for name, spec in specs.items():
+        key, shape = (keys.STATE, name), (*batch_size, *spec.shape)
+        value = tensordict.get(key, None)
+        if value is None:
+            if name != "velocities":
+                raise ValueError(f"reset(set_state=True) needs {key!r} in the tensordict")
+            value = torch.zeros(shape, device=device)
+        value = torch.as_tensor(value, device=device)
+        if value.shape != shape:
+            raise ValueError(f"{key!r} must have shape {list(shape)}, got {list(value.shape)}")
+        if spec.dtype == torch.bool:
+            if value.dtype != torch.bool:
+                raise ValueError(f"{key!r} must be a bool tensor, got dtype {value.dtype}")
+        else:
+            value = value.to(spec.dtype)
+            if not torch.isfinite(value).all():
+                raise ValueError(f"{key!r} contains NaN or inf")
+        out[name] = value[rows]
+    return TensorDict(out, batch_size=[len(rows)], device=device)
