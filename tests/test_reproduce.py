@@ -213,3 +213,14 @@ def test_diameter_gap_is_zero_for_equal_curves_and_pads_the_shorter():
     assert diameter_gap(d, d, horizon=2) == 0
     short = d[:2]
     assert diameter_gap(short, d, horizon=2) == pytest.approx((1.0 + 0.5) / 6)  # row 2 padded with row 1
+
+
+def test_the_controller_targets_come_from_their_file(tmp_path):
+    from swarm_rl.reproduce.controller import TARGETS_FILE, load_targets
+
+    goal = load_targets()
+    assert goal["starts_min"] == 95 and goal["size_min"] == {200: 95, 500: 90} and TARGETS_FILE.is_file()
+    broken = tmp_path / "targets.yaml"
+    broken.write_text("hold_min: 95\n")
+    with pytest.raises(ValueError, match="missing target field 'starts_min'"):
+        load_targets(broken)

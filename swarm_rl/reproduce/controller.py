@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import matplotlib.pyplot as plt
+from omegaconf import OmegaConf
 
 from swarm_rl.envs.starts import START_FAMILIES
 from swarm_rl.reproduce.common import (
@@ -38,10 +39,17 @@ HOLD_TRIALS = ({10: 25, 20: 25, 50: 25, 100: 25}, {10: 2})
 HOLD_STEPS = (300, 5)
 SIZE_TRIALS = ({200: 25, 500: 25}, {20: 2})
 PA_TRIALS = ({5: 100, 10: 100, 15: 100, 20: 100, 50: 100}, {5: 2, 10: 2})
-# the controller targets
-HOLD_MIN, STARTS_MIN, STARTS_RATIO, P95_RATIO = 95, 95, 1.3, 1.5
-SIZE_MIN = {200: 95, 500: 90}
-PA_SMALL_MIN, PA_SMALL_RATIO, PA_LARGE_K, PA_LARGE_MIN, PA_LARGE_RATIO = 95, 1.3, 50, 90, 1.5
+TARGETS_FILE = Path(__file__).with_name("targets.yaml")  # the thresholds targets() checks
+
+
+def load_targets(path: Path = TARGETS_FILE) -> dict:
+    """The controller targets of ``path`` as plain values; a ValueError names a missing field."""
+    values = OmegaConf.to_container(OmegaConf.load(path))
+    needed = ("hold_min", "starts_min", "starts_ratio", "p95_ratio", "size_min", "assignment")
+    missing = [name for name in needed if name not in values]
+    if missing:
+        raise ValueError(f"{path}: missing target field {missing[0]!r}")
+    return values
 
 
 def run(out_dir: Path, settings: Settings) -> dict:
@@ -87,8 +95,9 @@ def _plot_starts(starts: dict, path: Path) -> Path:
         x = [j + (i - (len(ks) - 1) / 2) * width for j in range(len(families))]
         ax_cr.bar(x, [cell(starts[f], "deployed_n25", k)["convergence_rate"] for f in families], width, label=f"K = {k}")
         ax_t.bar(x, [_ratio(starts[f], "deployed_n25", k) for f in families], width, label=f"K = {k}")
-    ax_cr.axhline(STARTS_MIN, color="black", lw=0.8, ls="--")
-    ax_t.axhline(STARTS_RATIO, color="black", lw=0.8, ls="--")
+    goal = load_targets()
+    ax_cr.axhline(goal["starts_min"], color="black", lw=0.8, ls="--")
+    ax_t.axhline(goal["starts_ratio"], color="black", lw=0.8, ls="--")
     ax_t.axhline(1.0, color="gray", lw=0.6)
     ax_cr.set(ylabel="convergence rate [%]", ylim=(0, 105), title="shield:guard:learned, CR (target: dashed)")
     ax_t.set(ylabel="mean t_RV / expert's", title="time over the expert's (target: dashed)")
@@ -99,40 +108,46 @@ def _plot_starts(starts: dict, path: Path) -> Path:
     return save(fig, path)
 
 
-def targets(data: dict) -> list[dict]:
-    """Issue 12's controller targets, each ``{"target", "figure", "verdict"}`` with the
-    verdict "met" or "missed" computed from the run's rows."""
+def targets(data: dict, goal: dict | None = None) -> list[dict]:
+    """The controller targets (``goal``, default :data:`TARGETS_FILE`), each ``{"target",
+    "figure", "verdict"}`` with the verdict "met" or "missed" computed from the run's rows."""
+    goal = load_targets() if goal is None else goal
+    hold_min, starts_min, starts_ratio, p95_ratio = (goal[k] for k in ("hold_min", "starts_min", "starts_ratio",
+                                                                      "p95_ratio"))
+    size_min = {int(k): v for k, v in goal["size_min"].items()}
+    pa = goal["assignment"]
     out = []
 
     def add(target: str, ok: bool, figure: str):
         out.append({"target": target, "figure": figure, "verdict": "met" if ok else "missed"})
 
     hold = [r for r in data["hold"] if r["policy"] == "deployed_n25"]
-    add(f"Hold: >= {HOLD_MIN}% of converged swarms stay met {data['hold_steps']} steps, centroid within 0.5 d_lim",
-        all(r["hold_rate"] >= HOLD_MIN for r in hold),
+    add(f"Hold: >= {hold_min}% of converged swarms stay met {data['hold_steps']} steps, centroid within 0.5 d_lim",
+        all(r["hold_rate"] >= hold_min for r in hold),
         ", ".join(f"K = {r['num_agents']}: {r['hold_rate']:.0f}%" for r in hold))
     worst = [(f, k, cell(rows, "deployed_n25", k)["convergence_rate"], _ratio(rows, "deployed_n25", k))
              for f, rows in data["starts"].items() for k in sorted({r["num_agents"] for r in rows})]
     lowest, slowest = min(worst, key=lambda w: w[2]), max(worst, key=lambda w: w[3] if w[3] == w[3] else math.inf)
-    add(f"Start families: CR >= {STARTS_MIN}% within {STARTS_RATIO}x the expert's mean on every family and K",
-        all(cr >= STARTS_MIN and ratio <= STARTS_RATIO for _, _, cr, ratio in worst),
+    add(f"Start families: CR >= {starts_min}% within {starts_ratio}x the expert's mean on every family and K",
+        all(cr >= starts_min and ratio <= starts_ratio for _, _, cr, ratio in worst),
         f"{len(data['starts'])} families; lowest CR {lowest[2]:.0f}% ({lowest[0]}, K = {lowest[1]}), "
         f"largest time ratio {slowest[3]:.2f}x ({slowest[0]}, K = {slowest[1]})")
     k_top = max(r["num_agents"] for r in hold)
     p95, expert = cell(data["hold"], "deployed_n25", k_top)["p95_time"], cell(data["hold"], "centralized", k_top)["mean_time"]
-    add(f"Tail: at the largest K the 95th percentile of t_RV <= {P95_RATIO}x the expert's mean",
-        p95 <= P95_RATIO * expert, f"K = {k_top}: p95 {p95:.0f} against {P95_RATIO * expert:.1f}")
+    add(f"Tail: at the largest K the 95th percentile of t_RV <= {p95_ratio}x the expert's mean",
+        p95 <= p95_ratio * expert, f"K = {k_top}: p95 {p95:.0f} against {p95_ratio * expert:.1f}")
     for r in (r for r in data["size"] if r["policy"] == "deployed_n25"):
         k = r["num_agents"]
-        least = SIZE_MIN.get(k, max(SIZE_MIN.values()))
+        least = size_min.get(k, max(size_min.values()))
         add(f"Size: CR >= {least}% at K = {k}", r["convergence_rate"] >= least,
             f"{r['convergence_rate']:.0f}% of {r['trials']}, mean {r['mean_time']:.1f} "
             f"(expert {cell(data['size'], 'centralized', k)['mean_time']:.1f})")
     rows = data["assignment"]
     ks = sorted({r["num_agents"] for r in rows})
-    small, large = [k for k in ks if k <= 20], [k for k in ks if k >= PA_LARGE_K]
+    small, large = [k for k in ks if k <= pa["small_k"]], [k for k in ks if k >= pa["large_k"]]
     for policy in PA_POLICIES[1:]:
-        for group, least, limit in ((small, PA_SMALL_MIN, PA_SMALL_RATIO), (large, PA_LARGE_MIN, PA_LARGE_RATIO)):
+        for group, least, limit in ((small, pa["small_min"], pa["small_ratio"]),
+                                    (large, pa["large_min"], pa["large_ratio"])):
             if not group:
                 continue
             cells = [(k, cell(rows, policy, k)["convergence_rate"], _ratio(rows, policy, k)) for k in group]
