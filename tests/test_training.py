@@ -50,7 +50,10 @@ def test_aggregation_buffer_and_beta_mixture_run(tmp_path):
 @pytest.mark.slow
 def test_checkpoint_round_trip_and_mismatch_errors(tmp_path):
     net = train(_config(tmp_path, "train.iterations=2"), progress=False)["net"]
-    env = RendezvousEnv(num_agents=6, batch_size=[2], seed=0)
+    blocks = ["agent_ranges", "previous_action"]  # the default config's
+    with pytest.raises(ValueError, match=r"reads the observation blocks \['agent_ranges', 'previous_action'\]"):
+        load_learned_policy(tmp_path / "policy.pt", RendezvousEnv(num_agents=6, seed=0))
+    env = RendezvousEnv(num_agents=6, batch_size=[2], seed=0, observe=blocks)
     policy = load_learned_policy(tmp_path / "policy.pt", env)
     td = env.reset()
     logits_loaded = policy(td.clone())["agents", "logits"]
@@ -62,7 +65,7 @@ def test_checkpoint_round_trip_and_mismatch_errors(tmp_path):
     with pytest.raises(ValueError, match="task"):
         load_learned_policy(tmp_path / "policy.pt", ParticleAssignmentEnv(num_agents=3, seed=0))
     with pytest.raises(ValueError, match="num_bins"):
-        load_learned_policy(tmp_path / "policy.pt", RendezvousEnv(num_agents=3, num_sectors=6, seed=0))
+        load_learned_policy(tmp_path / "policy.pt", RendezvousEnv(num_agents=3, num_sectors=6, seed=0, observe=blocks))
     with pytest.raises(ValueError, match="comm_size"):
         load_learned_policy(tmp_path / "policy.pt", env, comm_size=25)
     with pytest.raises(ValueError, match="not a swarm-rl checkpoint"):

@@ -13,9 +13,13 @@ def load_learned_policy(path: str | Path, env, *, comm_size: int | None = None, 
     bin-count, observation or (when given) message-size mismatch. ``channel``: a
     :class:`~swarm_rl.modules.MessageChannel` with faults (default: perfect)."""
     from swarm_rl.modules.policy import make_actor
-    from swarm_rl.io.checkpoint import POLICY_FIELDS, build_net, check_compatible, load
+    from swarm_rl.io.checkpoint import POLICY_FIELDS, build_net, check_compatible, load, observed_blocks
 
     payload = load(path, require=POLICY_FIELDS)
+    blocks, present = observed_blocks(payload), list(getattr(env, "observe", ()))
+    if blocks != present and payload["task"] == env.task:
+        raise ValueError(f"checkpoint {str(path)!r} reads the observation blocks {blocks}, the env gives {present}: "
+                         f"make the env with observe={blocks}")
     check_compatible(payload, task=env.task, num_bins=env.num_bins, obs_dim=env.observation_dim,
                      comm_size=comm_size, geometry=env.geometry)
     return make_actor(build_net(payload).to(env.device), channel=channel)
