@@ -51,7 +51,7 @@ def test_one_ppo_iteration_changes_every_layer(tmp_path):
 @pytest.mark.slow
 def test_finetuning_starts_from_exactly_the_checkpoints_outputs(tmp_path, imitation_policy):
     cfg = _config(tmp_path, f"init={imitation_policy}", "model.hidden=[8]", "comm_size=2")
-    env = RendezvousEnv(num_agents=6, batch_size=[2], seed=1)
+    env = RendezvousEnv(num_agents=6, batch_size=[2], seed=1, observe=["agent_ranges", "previous_action"])
     net, reference = finetune_ppo.build_networks(cfg, env)
     assert cfg.comm_size == 4 and list(cfg.model.hidden) == [16, 16]  # the checkpoint's architecture
     td = env.reset()

@@ -53,7 +53,8 @@ def test_every_command_runs_on_every_task(task, tmp_path, capsys):
     assert (tmp_path / "episode.png").stat().st_size > 0
     assert main(["export", str(policy), "--out", str(tmp_path / "agent.pt")]) == 0
     meta = json.loads((tmp_path / "agent.pt.json").read_text())
-    assert meta["task"] == task and meta["observation_blocks"] == list(get_task(task).observation_blocks)
+    assert meta["task"] == task
+    assert meta["observation_blocks"] == [*get_task(task).observation_blocks, *meta["observe"]]
     assert meta["obs_dim"] == meta["num_bins"] * len(meta["observation_blocks"])
 
 

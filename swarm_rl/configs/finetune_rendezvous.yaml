@@ -1,5 +1,5 @@
 # PPO fine-tuning of the imitation policy on rendezvous (stage=finetune); the network's
-# architecture comes from the init checkpoint. Reward: -1 per step until rendezvous plus
+# architecture and observation blocks come from the init checkpoint. Reward: -1 per step until rendezvous plus
 # the decrease of the swarm diameter (potential-based shaping). init=none trains the same
 # architecture (the imitation config's) from a random start.
 # Every field is documented in swarm_rl/trainers/config.py.

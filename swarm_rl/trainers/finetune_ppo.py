@@ -41,7 +41,7 @@ NET_FIELDS = ("hidden", "aggregate", "input_norm", "self_messages")  # model.* f
 def build_networks(cfg: DictConfig, env) -> tuple[DistributedPolicyNet, DistributedPolicyNet | None]:
     """The policy to train and the frozen reference (``None`` with ``init=none``), on the
     env's device (initialised on the CPU). With a checkpoint, its architecture replaces
-    ``comm_size`` and ``model.*`` in ``cfg``."""
+    ``comm_size`` and ``model.*`` in ``cfg`` (and :func:`train` takes its ``env.observe``)."""
     if cfg.init == "none":
         net = DistributedPolicyNet(obs_dim=env.observation_dim, num_bins=env.num_bins,
                                    comm_size=cfg.comm_size, block_scales=env.observation_scales, **cfg.model)
@@ -62,6 +62,9 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
     """Run (or, with ``resume``, continue) one PPO run; returns ``history``, ``rows``, ``net``."""
     # ----- run, policy, critic, collector, loss ------------------------------------
     cfg = copy.deepcopy(cfg)  # build_networks writes the init checkpoint's architecture into it
+    if cfg.init != "none":  # the policy reads the observation it was trained on
+        with open_dict(cfg):
+            cfg.env.observe = ckpt.observed_blocks(ckpt.load(cfg.init, require=ckpt.POLICY_FIELDS))
     run = Run.start(cfg, resume=resume, expert_labels=False, progress=progress)
     length, ppo = cfg.loss.segment_length, cfg.ppo
     net, reference = build_networks(cfg, run.env)
