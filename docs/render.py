@@ -142,7 +142,11 @@ def read_rows(patterns: str, key: str | None, root: Path) -> list[dict]:
             fields = regex.match(rel).groupdict() if names else {}
             text = (root / rel).read_text()
             if rel.endswith(".csv"):
-                found = [{k: _value(v) for k, v in r.items()} for r in csv.DictReader(text.splitlines())]
+                found = []
+                for line, r in enumerate(csv.DictReader(text.splitlines()), 2):
+                    if None in r or None in r.values():  # more or fewer cells than the header
+                        raise RenderError(f"{rel}:{line}: a row with another number of cells than the header")
+                    found.append({k: _value(v) for k, v in r.items()})
             else:
                 found = _json_rows(json.loads(text), key, rel)
             rows += [{**r, **fields, "folder": Path(rel).parent.name} for r in found]

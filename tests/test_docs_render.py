@@ -125,3 +125,12 @@ def test_the_citation_checks_find_an_uncited_folder_and_checkpoint(tmp_path):
     cited, folders = _cited(tmp_path)
     assert folders - cited == {"orphan"}
     assert _unnamed_checkpoints(tmp_path) == {"b.pt"}
+
+
+def test_a_malformed_csv_row_is_a_one_line_error_naming_its_line(tmp_path):
+    folder = tmp_path / "docs" / "results" / "broken"
+    folder.mkdir(parents=True)
+    (folder / "results.csv").write_text("policy,convergence_rate\nexpert,100\ndefault, seed 0,95\n")
+    text = "<!-- figure: docs/results/broken/results.csv policy=expert format=\"{convergence_rate:.0f}\" -->1<!-- /figure -->\n"
+    with pytest.raises(render.RenderError, match=r"docs/results/broken/results.csv:3: a row with another number"):
+        render.render_text(text, "doc.md", tmp_path)
