@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import os
 import resource
 import subprocess
@@ -23,6 +24,13 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def machine() -> str:
+    """The CPU model and the cores this process may use."""
+    model = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                  if line.startswith("model name")), "unknown CPU") if Path("/proc/cpuinfo").exists() else "unknown CPU"
+    return f"{model}, {len(os.sched_getaffinity(0))} cores"
 
 
 def run(checkout: Path, out: Path, overrides: list[str]) -> dict:
@@ -46,6 +54,7 @@ def main() -> None:
     parser.add_argument("--new", type=Path, default=ROOT, help="the new checkout (default: this one)")
     parser.add_argument("--out", type=Path, default=Path("runs/train_speedup"), help="run folders (old/, new/)")
     parser.add_argument("--overrides", nargs="*", default=[], metavar="KEY=VALUE", help="for both runs")
+    parser.add_argument("--json", type=Path, help="also write the figures here (docs/render.py reads them)")
     args = parser.parse_args()
     results = {name: run(path.resolve(), (args.out / name).resolve(), args.overrides)
                for name, path in (("old", args.old), ("new", args.new))}
@@ -54,6 +63,14 @@ def main() -> None:
     for name, r in results.items():
         print(f"| {name} | {r['wall']:.0f} | {r['cpu']:.0f} | {r['load']:.2f} |")
     print(f"\nnew / old wall time: {new['wall'] / old['wall']:.3f} (speed-up {old['wall'] / new['wall']:.2f}x)\n")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({
+            "machine": machine(), "overrides": args.overrides, "ratio": new["wall"] / old["wall"],
+            **{name: {"wall_s": r["wall"], "cpu_s": r["cpu"], "load_before": r["load"],
+                      "learned": {str(k): {"convergence_rate": float(v["convergence_rate"]),
+                                           "mean_time": float(v["mean_time"])} for k, v in r["rows"].items()}}
+               for name, r in results.items()}}, indent=2) + "\n")
     print("| K | old CR % | old mean t | new CR % | new mean t |\n|---:|---:|---:|---:|---:|")
     for k in sorted(old["rows"]):
         o, n = old["rows"][k], new["rows"].get(k, {})
