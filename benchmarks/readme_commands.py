@@ -40,8 +40,11 @@ def run_line(line: str, cwd: Path) -> dict:
                           env={**os.environ, "MPLBACKEND": "Agg"})
     wall = time.perf_counter() - start
     tail = [text for text in done.stdout.splitlines() if re.search(r"\d+ passed", text)]
+    failed = [text for text in done.stdout.splitlines() if text.startswith(("FAILED", "ERROR"))]
     return {"command": line, "returncode": done.returncode, "wall_s": wall, "load_before": load,
-            "summary": tail[-1].strip("= ") if tail else None}
+            "summary": tail[-1].strip("= ") if tail else None,
+            **({"failed": failed, "output_tail": (done.stdout + done.stderr).splitlines()[-40:]}
+               if done.returncode else {})}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,6 +65,8 @@ def main(argv: list[str] | None = None) -> int:
             r = results[name]
             print(f"{name}: exit {r['returncode']}, {r['wall_s']:.0f} s (load before {r['load_before']:.2f})"
                   + (f"; {r['summary']}" if r["summary"] else ""))
+            for text in r.get("failed") or r.get("output_tail", [])[-5:]:
+                print("  " + text)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"machine": machine(), **results}, indent=2) + "\n")
