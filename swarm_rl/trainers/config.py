@@ -18,6 +18,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from swarm_rl.devices import check_device
 from swarm_rl.core.blocks import BLOCKS
+from swarm_rl.envs.checks import observation_blocks
 from swarm_rl.envs.starts import START_OPTIONS
 from swarm_rl.tasks import get_task, task_names
 from swarm_rl.modules.policy import AGGREGATES, INPUT_NORMS
@@ -213,9 +214,10 @@ def _check(cfg: DictConfig) -> None:
     need(cfg.env.start in START_OPTIONS, "env.start", f"must be one of {', '.join(START_OPTIONS)}")
     need(cfg.env.start == "disc" or starts, "env.start", f"must be 'disc': the {cfg.task} task has no start families")
     need(cfg.env.goal_hold >= 0, "env.goal_hold", "must be >= 0")
-    observe = list(cfg.env.observe)
-    need(all(name in BLOCKS for name in observe) and len(set(observe)) == len(observe), "env.observe",
-         f"must list distinct blocks among {', '.join(BLOCKS)}")
+    try:
+        observation_blocks(list(cfg.env.observe))  # the env's own rule
+    except ValueError:
+        need(False, "env.observe", f"must list distinct blocks among {', '.join(BLOCKS)}")
     for name in ("observe", "shield_labels"):
         need(name not in cfg.env.params, f"env.params.{name}", f"is set by the field env.{name}")
     need(cfg.model.aggregate in AGGREGATES, "model.aggregate", f"must be one of {', '.join(AGGREGATES)}")
