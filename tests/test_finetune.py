@@ -14,6 +14,7 @@ from swarm_rl.io import checkpoint as ckpt
 from swarm_rl.trainers import dagger, finetune_ppo
 from swarm_rl.trainers.config import load_config
 from swarm_rl.trainers.dagger import to_segments
+from swarm_rl.trainers.initial import adopt_init
 
 SIZES = ["env.num_agents=3", "env.num_envs=4", "collector.steps_per_batch=12", "loss.segment_length=3",
          "model.hidden=[16,16]", "comm_size=4", "eval.interval=0", "eval.final_agents=[3]",
@@ -52,6 +53,7 @@ def test_one_ppo_iteration_changes_every_layer(tmp_path):
 def test_finetuning_starts_from_exactly_the_checkpoints_outputs(tmp_path, imitation_policy):
     cfg = _config(tmp_path, f"init={imitation_policy}", "model.hidden=[8]", "comm_size=2")
     env = RendezvousEnv(num_agents=6, batch_size=[2], seed=1, observe=["agent_ranges", "previous_action"])
+    cfg = adopt_init(cfg)
     net, reference = finetune_ppo.build_networks(cfg, env)
     assert cfg.comm_size == 4 and list(cfg.model.hidden) == [16, 16]  # the checkpoint's architecture
     td = env.reset()
@@ -108,9 +110,13 @@ def test_bad_finetune_config_is_a_clear_error(override, field, capsys):
     assert field in capsys.readouterr().err
 
 
-def test_init_is_refused_outside_finetuning(capsys):
-    assert cli(["train", "init=checkpoints/rendezvous_n25.pt"]) == 2
-    assert "init" in capsys.readouterr().err
+@pytest.mark.parametrize("stage", ["imitation", "finetune"])
+def test_a_missing_init_checkpoint_is_a_one_line_error_naming_the_file(stage, tmp_path, capsys):
+    missing = tmp_path / "nowhere.pt"
+    assert cli(["train", f"stage={stage}", f"init={missing}", f"logger.out_dir={tmp_path / 'run'}"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert str(missing) in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "run").exists()
 
 
 def test_reference_kl_is_zero_for_the_same_policy_and_matches_the_formula():

@@ -11,6 +11,7 @@ from swarm_rl.io import checkpoint as ckpt
 from swarm_rl.trainers import run as run_module
 from swarm_rl.trainers.config import load_config, training_env_options
 from swarm_rl.trainers.dagger import train
+from swarm_rl.trainers.initial import adopt_init, initial_net
 
 TINY = [
     "env.num_agents=3", "env.num_envs=4", "collector.steps_per_batch=12", "loss.segment_length=3",
@@ -248,3 +249,30 @@ def test_the_cosine_schedule_decays_to_zero_and_a_constant_run_resumes_only_cons
     train(_config(constant, "train.iterations=1"), progress=False)
     with pytest.raises(ValueError, match="train.lr_schedule=constant"):
         train(_config(constant, "train.iterations=2", "train.lr_schedule=cosine"), resume=True, progress=False)
+
+
+def test_an_imitation_stage_from_a_checkpoint_starts_from_its_policy_on_larger_swarms(tmp_path):
+    first = tmp_path / "k3"
+    trained = train(_config(first, "train.iterations=1"), progress=False)["net"]
+    # the second stage names another architecture and observation: the checkpoint's win
+    cfg = _config(tmp_path / "k5", f"init={first / 'policy.pt'}", "env.num_agents=5", "comm_size=7",
+                  "model.hidden=[8]", "env.observe=[]", "train.iterations=1", "train.lr=1e-2")
+    adopted = adopt_init(cfg)
+    assert adopted.comm_size == 4 and list(adopted.model.hidden) == [16, 16]
+    assert list(adopted.env.observe) == ["agent_ranges", "previous_action"]
+    start, payload = initial_net(adopted, RendezvousEnv(num_agents=5, observe=list(adopted.env.observe)))
+    assert payload is not None
+    _assert_same_parameters(start, trained)
+    result = train(cfg, progress=False)
+    moved = [not torch.equal(a, b) for a, b in zip(trained.state_dict().values(),
+                                                    result["net"].state_dict().values(), strict=True)]
+    assert any(moved)  # trained on from the checkpoint's weights
+    assert ckpt.load(tmp_path / "k5" / "policy.pt")["config"]["env"]["num_agents"] == 5
+
+
+def test_an_init_checkpoint_of_another_task_is_refused_naming_the_field(tmp_path):
+    first = tmp_path / "k3"
+    train(_config(first, "train.iterations=1"), progress=False)
+    cfg = _config(tmp_path / "pa", "task=particle_assignment", f"init={first / 'policy.pt'}")
+    with pytest.raises(ValueError, match="task"):
+        train(cfg, progress=False)

@@ -165,7 +165,10 @@ class LoggerSection:
 class TrainConfig:
     task: str = "rendezvous"  # a registered task (swarm-rl tasks); its YAML gives the defaults below
     stage: str = "imitation"  # "imitation" (DAgger, dagger.py) or "finetune" (PPO, finetune_ppo.py)
-    init: str = "none"  # finetune: the imitation checkpoint to start from, or "none" (random init)
+    # the policy checkpoint to start from (its architecture and observation blocks replace
+    # comm_size, model.* and env.observe), or "none" (random init); imitation: a curriculum
+    # stage (a K = 10 policy trained further on larger swarms); finetune: the imitation policy
+    init: str = "none"
     seed: int = 0  # seed of the initial weights, the training starts and the sampled actions
     # torch device of the environment, the policy, the collector, the losses and the runs'
     # evaluations: "cpu" (default), "cuda", "cuda:N" or "mps"; one that this machine lacks
@@ -201,7 +204,6 @@ def _check(cfg: DictConfig) -> None:
 
     need(cfg.task in task_names(), "task", f"must be one of {', '.join(task_names())}")
     need(cfg.stage in STAGES, "stage", f"must be one of {STAGES}")
-    need(cfg.stage == "finetune" or cfg.init == "none", "init", "must be 'none' unless stage=finetune")
     check_device(cfg.device, field="config field device")
     need("device" not in cfg.env.params, "env.params", "must not set device (the top-level field device does)")
     need(cfg.comm_size >= 0, "comm_size", "must be >= 0")

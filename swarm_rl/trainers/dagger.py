@@ -8,6 +8,10 @@ used in time order, one update per ``l`` steps of the 10 parallel swarms; with a
 they join a capped replay buffer that updates sample from (packed: only the first step's
 inflow, at half precision, and narrow integers; ``replay.py``).
 
+``init=<checkpoint>`` starts from another run's policy instead of random weights (its
+architecture and observation blocks with it): a curriculum stage, e.g. a K = 10 policy
+imitating the expert on K = 50 swarms.
+
 Every batch starts from fresh resets, so a checkpoint at a batch boundary (network,
 optimizer, RNG states, packed buffer) resumes a killed run exactly.
 """
@@ -23,9 +27,10 @@ from tensordict.nn import TensorDictSequential
 
 from swarm_rl import keys
 from swarm_rl.modules.mixture import ExpertMixture
-from swarm_rl.modules.policy import DistributedPolicyNet, make_actor
+from swarm_rl.modules.policy import make_actor
 from swarm_rl.objectives import ImitationLoss
 from swarm_rl.trainers.config import load_config
+from swarm_rl.trainers.initial import adopt_init, initial_net
 from swarm_rl.trainers.loop import eval_postfix
 from swarm_rl.trainers.replay import PackedReplayBuffer
 from swarm_rl.trainers.run import Run
@@ -47,10 +52,10 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
     evaluation table) and ``net`` (the trained network).
     """
     # ----- run, policy, collector, loss --------------------------------------------
+    cfg = adopt_init(cfg)  # a curriculum stage: the init checkpoint's architecture and observation
     run = Run.start(cfg, resume=resume, expert_labels=True, progress=progress)
     env, length = run.env, cfg.loss.segment_length
-    net = DistributedPolicyNet(obs_dim=env.observation_dim, num_bins=env.num_bins,
-                               comm_size=cfg.comm_size, block_scales=env.observation_scales, **cfg.model).to(run.device)  # initialised on the CPU
+    net, _ = initial_net(cfg, env)
     mixture = ExpertMixture(cfg.collector.beta)
     prefetch = bool(cfg.collector.prefetch) and run.device.type == "cpu"  # worker processes: the CPU only
     if run.state is not None:  # refused before any collection worker starts

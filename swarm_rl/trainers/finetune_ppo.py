@@ -16,12 +16,11 @@ As in imitation, every batch starts from fresh resets, so a checkpoint at a batc
 
 from __future__ import annotations
 
-import copy
 import time
 from pathlib import Path
 
 import torch
-from omegaconf import DictConfig, open_dict
+from omegaconf import DictConfig
 
 from swarm_rl import keys
 from swarm_rl.io import checkpoint as ckpt
@@ -30,41 +29,25 @@ from swarm_rl.modules.policy import DistributedPolicyNet, make_actor
 from swarm_rl.objectives.ppo import FinetuneLoss
 from swarm_rl.tasks import get_task
 from swarm_rl.trainers.dagger import to_segments
+from swarm_rl.trainers.initial import adopt_init, initial_net
 from swarm_rl.trainers.loop import eval_postfix
 from swarm_rl.trainers.run import Run
 
 PPO_KEYS = (keys.OBSERVATION, keys.NEIGHBOUR_BINS, keys.MESSAGE, keys.IS_INIT, keys.ACTION,
             keys.ACTION_LOG_PROB, keys.ADVANTAGE, keys.VALUE_TARGET, keys.STATE)
-NET_FIELDS = ("hidden", "aggregate", "input_norm", "self_messages")  # model.* fields of net.config()
-
-
 def build_networks(cfg: DictConfig, env) -> tuple[DistributedPolicyNet, DistributedPolicyNet | None]:
-    """The policy to train and the frozen reference (``None`` with ``init=none``), on the
-    env's device (initialised on the CPU). With a checkpoint, its architecture replaces
-    ``comm_size`` and ``model.*`` in ``cfg`` (and :func:`train` takes its ``env.observe``)."""
-    if cfg.init == "none":
-        net = DistributedPolicyNet(obs_dim=env.observation_dim, num_bins=env.num_bins,
-                                   comm_size=cfg.comm_size, block_scales=env.observation_scales, **cfg.model)
-        return net.to(env.device), None
-    payload = ckpt.load(cfg.init, require=ckpt.POLICY_FIELDS)
-    ckpt.check_compatible(payload, task=cfg.task, num_bins=env.num_bins, obs_dim=env.observation_dim,
-                          geometry=env.geometry)
-    net = ckpt.build_net(payload).train()
-    with open_dict(cfg):
-        cfg.comm_size = net.comm_size
-        for name in NET_FIELDS:
-            cfg.model[name] = net.config()[name]
-    reference = ckpt.build_net(payload).requires_grad_(False)
-    return net.to(env.device), reference.to(env.device)
+    """The policy to train and the frozen reference of the KL term (``None`` with
+    ``init=none``), on the env's device."""
+    net, payload = initial_net(cfg, env)
+    if payload is None:
+        return net, None
+    return net, ckpt.build_net(payload).requires_grad_(False).to(env.device)
 
 
 def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> dict:
     """Run (or, with ``resume``, continue) one PPO run; returns ``history``, ``rows``, ``net``."""
     # ----- run, policy, critic, collector, loss ------------------------------------
-    cfg = copy.deepcopy(cfg)  # build_networks writes the init checkpoint's architecture into it
-    if cfg.init != "none":  # the policy reads the observation it was trained on
-        with open_dict(cfg):
-            cfg.env.observe = ckpt.observed_blocks(ckpt.load(cfg.init, require=ckpt.POLICY_FIELDS))
+    cfg = adopt_init(cfg)  # the init checkpoint's architecture and observation
     run = Run.start(cfg, resume=resume, expert_labels=False, progress=progress)
     length, ppo = cfg.loss.segment_length, cfg.ppo
     net, reference = build_networks(cfg, run.env)
