@@ -8,7 +8,8 @@ from swarm_rl.cli import env_options, main
 from swarm_rl.tasks import RendezvousEnv
 from swarm_rl.core.geometry import diameter, is_connected, pairwise_squared_distances, visibility
 from swarm_rl.envs.starts import (
-    START_FAMILIES, START_OPTIONS, START_SAMPLERS, blob_sigma, sample_disc, sample_mixed, sample_start,
+    START_FAMILIES, START_OPTIONS, START_SAMPLERS, blob_sigma, join_stragglers, sample_disc, sample_mixed,
+    sample_start,
 )
 
 UNIFORM = [name for name in START_FAMILIES if name != "blob"]
@@ -126,3 +127,38 @@ def test_cli_env_option_reaches_the_start_family(capsys):
     assert main(["evaluate", "--task", "particle_assignment", "--env", "start=ring", "--agents", "3",
                  "--trials", "1", "--no-progress"]) == 2
     assert "'start'" in capsys.readouterr().err  # not an option of particle assignment
+
+
+def test_joining_moves_only_the_stragglers_and_connects_the_swarm():
+    gen = torch.Generator().manual_seed(0)
+    swarm = sample_disc((1, 400), math.sqrt(40.0), gen, "cpu")
+    swarm[0, 7] = torch.tensor([30.0, 0.0])  # far out of everyone's sight
+    swarm[0, 8] = torch.tensor([0.0, -31.0])
+    joined = join_stragglers(swarm, d_lim=1.0)
+    moved = (joined != swarm).any(-1)[0]
+    assert moved.nonzero().squeeze(-1).tolist() == [7, 8]
+    assert bool(is_connected(visibility(pairwise_squared_distances(joined), 1.0, exclude_self=True))[0])
+    for i in (7, 8):  # on the line towards where it was, 0.9 d_lim from its nearest agent
+        others = torch.cat([joined[0, :i], joined[0, i + 1:]])
+        assert abs(float((others - joined[0, i]).norm(dim=-1).min()) - 0.9) < 1e-5
+        assert float(joined[0, i].norm()) < float(swarm[0, i].norm())  # moved inwards
+
+
+def test_joining_leaves_a_swarm_split_in_large_parts_unchanged():
+    gen = torch.Generator().manual_seed(1)
+    halves = sample_disc((1, 200), math.sqrt(20.0), gen, "cpu")
+    halves[0, 100:] += torch.tensor([50.0, 0.0])  # two components of 100: rejection's job, not joining's
+    assert torch.equal(join_stragglers(halves, d_lim=1.0), halves)
+
+
+def test_large_swarms_joined_after_rejected_draws_start_connected(monkeypatch):
+    import swarm_rl.envs._base as base
+
+    monkeypatch.setattr(base, "JOIN_AFTER", 0)  # join from the first draw on
+    env = RendezvousEnv(num_agents=2000, batch_size=[2], seed=0, expert_labels=False, neighbours="sparse")
+    td = env.reset()
+    positions = td[keys.STATE]["positions"]
+    from swarm_rl.core.neighbours import is_connected_lists
+
+    assert bool(is_connected_lists(td[keys.AGENTS]["neighbours"]).all())
+    assert float(positions.norm(dim=-1).max()) <= env.disc_radius_for(2000) + 1e-4  # still inside the disc

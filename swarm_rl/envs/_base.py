@@ -27,6 +27,7 @@ from swarm_rl import keys
 from swarm_rl.envs import checks, rewards
 from swarm_rl.envs.layout import AgentsView, GraphLayout
 from swarm_rl.envs.specs import make_specs
+from swarm_rl.envs.starts import JOIN_AFTER
 from swarm_rl.core import blocks
 from swarm_rl.core.dynamics import clip_norm, double_integrator, pd_control
 from swarm_rl.core.records import BinGeometry, Gains
@@ -183,6 +184,12 @@ class SwarmEnv(GraphLayout, EnvBase):
         """[n] bool: may this sampled state start an episode?"""
         raise NotImplementedError
 
+    def _joined(self, state: TensorDict) -> TensorDict:
+        """Sampled states after :data:`~swarm_rl.envs.starts.JOIN_AFTER` rejected rounds,
+        changed so that more of them are acceptable (a task that needs connected starts
+        joins the few agents a large swarm leaves out); by default unchanged."""
+        return state
+
     def _features(self, state: TensorDict, agents: AgentsView, failed: torch.Tensor | None = None) -> dict:
         """What the task sees of a batch of states: the per-agent ``observation`` [n, K, obs]
         (its blocks, e.g. ``agents.counts`` first), ``goal`` ([n] bool) and the task's root
@@ -253,9 +260,11 @@ class SwarmEnv(GraphLayout, EnvBase):
         """Rejection-sample ``n`` acceptable initial states."""
         accepted = self._sample_states(n)
         pending = torch.ones(n, dtype=torch.bool, device=self.device)
-        for _ in range(self.max_resample):
+        for round_ in range(self.max_resample):
             idx = pending.nonzero().squeeze(-1)
             candidates = self._sample_states(len(idx))
+            if round_ >= JOIN_AFTER:  # large swarms: rejection alone rarely connects them
+                candidates = self._joined(candidates)
             ok = self._acceptable(candidates, self._observe(candidates))
             accepted[idx[ok]] = candidates[ok]
             pending[idx[ok]] = False

@@ -35,6 +35,14 @@ swarm, since the agents' bins are fixed in the world frame.
     dumbbell   uniform in two discs of radius rho joined by a 2 rho x rho/2 bridge
 
 ``mixed`` draws each swarm's family uniformly among all of these (for training).
+
+Past a few thousand agents almost every draw leaves some rim agent out of everyone's sight,
+so rejection alone stops finding connected starts (a disc of 100,000 agents). A swarm still
+unconnected after :data:`JOIN_AFTER` rejected draws, whose largest component misses at most
+:data:`JOIN_SHARE` of its agents, is joined instead (:func:`join_stragglers`): each agent
+outside that component moves along the line to its nearest member of it until it is
+``0.9 d_lim`` away. The shape and its density stay those of the family but for those few
+agents; every size and family seen in evaluations so far connects long before that round.
 """
 
 from __future__ import annotations
@@ -42,9 +50,14 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 
+import numpy as np
 import torch
 
 from swarm_rl.core.geometry import pairwise_squared_distances, visibility
+from swarm_rl.core.neighbours import radius_pairs
+
+JOIN_AFTER = 50  # rejected draws of a swarm before its few stragglers are joined
+JOIN_SHARE = 0.01  # at most this share of a swarm's agents outside its largest component
 
 
 def sample_disc(shape: Sequence[int], radius: float, generator: torch.Generator, device) -> torch.Tensor:
@@ -231,3 +244,34 @@ def sample_swarm(start: str, n: int, k: int, *, patch_of: int, radius_for: Calla
         pool = sample_start(start, (n, patch_of), radius_for(patch_of), generator, device)
         return sample_patch(pool, k, d_lim, generator)
     return sample_start(start, (n, k), radius_for(k), generator, device)
+
+
+def join_stragglers(positions: torch.Tensor, d_lim: float, *, max_share: float = JOIN_SHARE) -> torch.Tensor:
+    """Swarms whose visibility graph misses at most ``max_share`` of the agents from its
+    largest component, with each of those agents moved towards its nearest member of the
+    component to ``0.9 d_lim`` from it (so the swarm is connected); other swarms unchanged.
+
+    positions [n, K, 2] -> [n, K, 2]
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    n, k, _ = positions.shape
+    pairs = radius_pairs(positions, radius=d_lim)
+    graph = coo_matrix((np.ones(len(pairs.row), dtype=np.int8), (pairs.row.cpu().numpy(), pairs.col.cpu().numpy())),
+                       shape=(n * k, n * k))
+    labels = connected_components(graph, directed=True, connection="weak")[1].reshape(n, k)
+    out = positions.detach().cpu().double().numpy().copy()
+    for s in range(n):
+        counts = np.bincount(labels[s] - labels[s].min())
+        largest = counts.argmax() + labels[s].min()
+        outside = (labels[s] != largest).nonzero()[0]
+        if not 0 < len(outside) <= max_share * k:
+            continue
+        members = out[s, labels[s] == largest]
+        _, nearest = cKDTree(members).query(out[s, outside])
+        anchor = members[nearest]
+        away = out[s, outside] - anchor
+        out[s, outside] = anchor + 0.9 * d_lim * away / np.linalg.norm(away, axis=-1, keepdims=True)
+    return torch.from_numpy(out).to(positions.dtype).to(positions.device)

@@ -10,7 +10,7 @@ from swarm_rl.envs._base import SwarmEnv
 from swarm_rl.envs.checks import non_negative
 from swarm_rl.core.neighbours import diameter_sparse
 from swarm_rl.envs.rewards import rendezvous_reward
-from swarm_rl.envs.starts import check_patch_of, check_start, sample_swarm
+from swarm_rl.envs.starts import check_patch_of, check_start, join_stragglers, sample_swarm
 from swarm_rl.tasks.rendezvous.laws import EXPERT
 
 
@@ -71,6 +71,10 @@ class RendezvousEnv(SwarmEnv):
 
     def _acceptable(self, state, obs) -> torch.Tensor:
         return self._connected(obs) & ~obs["goal"]
+
+    def _joined(self, state: TensorDict) -> TensorDict:
+        state["positions"] = join_stragglers(state["positions"], self.d_lim)
+        return state
 
     def _features(self, state: TensorDict, agents, failed: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """The neighbour counts, and the diameter of the agents still working (the rim's
