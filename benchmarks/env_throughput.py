@@ -11,11 +11,19 @@ machine it moves less with the load than the wall time does.
     python benchmarks/env_throughput.py --agents 10 --batch 1024 --tasks rendezvous
     python benchmarks/env_throughput.py --scaling            # K = 10 .. 10,000, no labels
     python benchmarks/env_throughput.py --device cuda        # on a GPU (synchronised clock, peak GPU memory)
+    python benchmarks/env_throughput.py --tasks rendezvous --agents 100000 --batch 1 \
+        --neighbours sparse --labels no --closer 1,0.5,0.25 --json out.json
+
+``--closer F`` times the steps of a swarm that has closed in: the start drawn by the reset,
+shrunk about its centroid by ``F`` (so ``1 / F^2`` times the density and the degree), set
+with ``reset(set_state=True)``; the random actions then spread it out again slowly.
+``--json`` writes every row with the machine.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing as mp
 import platform
 import resource
@@ -27,7 +35,7 @@ SCALING_AGENTS = [10, 100, 1000, 3000, 10000]
 
 
 def _measure(task: str, k: int, b: int, labels: bool, layout: str, seconds: float, device: str,
-             cold_expert: bool, queue) -> None:
+             cold_expert: bool, queue, closer: float = 1.0) -> None:
     import torch
 
     torch.set_num_threads(1)
@@ -48,6 +56,11 @@ def _measure(task: str, k: int, b: int, labels: bool, layout: str, seconds: floa
     td = env.reset()
     sync()
     reset_s = time.perf_counter() - start
+    if closer != 1.0:  # a swarm that has closed in: the start shrunk about its centroid
+        state = td[keys.STATE].clone()
+        centre = state["positions"].mean(-2, keepdim=True)
+        state["positions"] = centre + closer * (state["positions"] - centre)
+        td = env.reset(td.empty().set(keys.STATE, state), set_state=True)
 
     def step(td):
         td.set(keys.ACTION, torch.randint(env.num_bins, (b, k), generator=gen, device=device))
@@ -64,16 +77,17 @@ def _measure(task: str, k: int, b: int, labels: bool, layout: str, seconds: floa
     cpu_ms = 1e3 * (time.process_time() - cpu_start) / steps
     peak_mib = (torch.cuda.max_memory_allocated() if cuda
                 else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024) / 2**20
-    queue.put({"steps_per_s": steps / elapsed, "agent_steps_per_s": steps * k * b / elapsed,
+    degree = td[keys.AGENTS][env.graph_key[-1]].shape[-1] if env.sparse else k - 1
+    queue.put({"list_width": degree, "steps_per_s": steps / elapsed, "agent_steps_per_s": steps * k * b / elapsed,
                "ms_per_step": 1e3 * elapsed / steps, "peak_mib": peak_mib, "reset_s": reset_s,
                "cpu_ms_per_step": cpu_ms})
 
 
 def measure(task: str, k: int, b: int, labels: bool, seconds: float, *, layout: str = "auto", device: str = "cpu",
-            cold_expert: bool = False) -> dict:
+            cold_expert: bool = False, closer: float = 1.0) -> dict:
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
-    proc = ctx.Process(target=_measure, args=(task, k, b, labels, layout, seconds, device, cold_expert, queue))
+    proc = ctx.Process(target=_measure, args=(task, k, b, labels, layout, seconds, device, cold_expert, queue, closer))
     proc.start()
     while True:  # a child that dies (an error, out of memory) ends the wait with its exit code
         try:
@@ -108,6 +122,10 @@ def main() -> None:
     parser.add_argument("--scaling", action="store_true",
                         help=f"the scaling grid: K = {SCALING_AGENTS}, B = 1 and 32, no labels")
     parser.add_argument("--device", default="cpu", help="torch device of the env (cpu, cuda, cuda:N)")
+    parser.add_argument("--closer", type=lambda text: [float(v) for v in text.split(",")], default=[1.0],
+                        help="comma-separated shrink factors of the start (1: the start itself; 0.5: a swarm "
+                             "closed in to 4x the density)")
+    parser.add_argument("--json", help="also write every row to this JSON file")
     args = parser.parse_args()
     if args.agents is None:
         args.agents = SCALING_AGENTS if args.scaling else [10, 100, 1000]
@@ -118,30 +136,39 @@ def main() -> None:
     layouts = args.neighbours.split(",")
     label_options = {"no": (False,), "yes": (True,), "both": (False, True)}[args.labels]
 
-    print(f"machine: {platform.machine()}, {platform.processor() or 'unknown cpu'}, "
-          f"python {platform.python_version()}, 1 torch thread, device {args.device}")
-    print("| task | K | B | expert labels | neighbours | agent-steps/s | ms/step | CPU ms/step | reset s "
-          f"| peak {'GPU' if args.device.startswith('cuda') else 'RSS'} MiB | sparse/dense |")
-    print("|---|---:|---:|---|---|---:|---:|---:|---:|---:|---:|")
+    machine = (f"{platform.machine()}, {platform.processor() or 'unknown cpu'}, "
+               f"python {platform.python_version()}, 1 torch thread, device {args.device}")
+    print(f"machine: {machine}")
+    print("| task | K | B | expert labels | neighbours | closer | list width | agent-steps/s | ms/step | CPU ms/step "
+          f"| reset s | peak {'GPU' if args.device.startswith('cuda') else 'RSS'} MiB | sparse/dense |")
+    print("|---|---:|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    rows = []
     for task in args.tasks.split(","):
         for k in args.agents:
             for b in args.batch:
-                for labels in label_options:
+                for labels, closer in ((lab, c) for lab in label_options for c in args.closer):
                     rate = {}
                     for layout in layouts:
-                        row = f"| {task} | {k} | {b} | {'yes' if labels else 'no'} | {layout} |"
+                        row = f"| {task} | {k} | {b} | {'yes' if labels else 'no'} | {layout} | {closer:g} |"
                         skip = (layout == "dense" and b * k * k > args.max_pairs) or (
                             labels and task == "particle_assignment" and (b * k > args.max_label_agents or k >= 1000 and b > 1)
                         )
                         if skip:
-                            print(f"{row} skipped | | | | | |", flush=True)
+                            print(f"{row} skipped | | | | | | |", flush=True)
                             continue
-                        r = measure(task, k, b, labels, args.seconds, layout=layout, device=args.device)
+                        r = measure(task, k, b, labels, args.seconds, layout=layout, device=args.device,
+                                    closer=closer)
                         rate[layout] = r["agent_steps_per_s"]
                         ratio = f"{rate['sparse'] / rate['dense']:.2f}" if layout == "sparse" and "dense" in rate else ""
-                        print(f"{row} {r['agent_steps_per_s']:,.0f} | {r['ms_per_step']:.2f} | "
+                        print(f"{row} {r['list_width']} | {r['agent_steps_per_s']:,.0f} | {r['ms_per_step']:.2f} | "
                               f"{r['cpu_ms_per_step']:.2f} | {r['reset_s']:.2f} | "
                               f"{r['peak_mib']:.0f} | {ratio} |", flush=True)
+                        rows.append({"task": task, "K": k, "B": b, "labels": labels, "neighbours": layout,
+                                     "closer": closer, **r})
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"machine": machine, "seconds": args.seconds, "rows": rows}, f, indent=1)
+        print(f"wrote {args.json}")
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ from swarm_rl.tasks.particle_assignment import assignment_guard
 from swarm_rl.tasks.rendezvous import rendezvous_guard
 from swarm_rl.tasks.rendezvous import circumcenter_law
 from swarm_rl.deploy.shield import ConnectivityShield
+from swarm_rl.modules.channel import MessageChannel
 from swarm_rl.tasks import make_env
 
 EPS_RV, EPS_PA, D_LIM = 0.7, 0.35, 1.0
@@ -150,6 +151,40 @@ def test_assignment_guard_relays_an_uncovered_target_over_the_graph():
     for bad in (0, 1.5, True):
         with pytest.raises(ValueError, match="relay rounds"):
             _assign(agents, targets, adjacency, holding, rounds=bad)
+
+
+def test_the_assignment_guards_relay_hears_only_what_the_channel_delivers():
+    centres = _centres()
+    hold, east = hold_action(centres), int(nearest_action(torch.tensor([0.4, 0.0]), centres))
+    agents = torch.tensor([[[-0.9, 0.0], [0.0, 0.0], [0.9, 0.0]]])  # a chain: 0 - 1 - 2
+    targets = torch.tensor([[[0.9, 0.05], [1.7, 0.0], [5.0, 5.0]]])
+    adjacency = _adjacency(agents)
+    lists = _lists(agents, ParticleAssignmentEnv(num_agents=3, batch_size=[1]))
+    holding = _constant((1, 3), hold)
+    perfect = _assign(agents, targets, adjacency, holding, rounds=2)
+    assert perfect[0, 0] == perfect[0, 1] == east  # relayed over two hops
+    for graph in (adjacency, lists):
+        assert torch.equal(_assign(agents, targets, graph, holding, rounds=2, channel=MessageChannel()), perfect)
+        lost = _assign(agents, targets, graph, holding, rounds=2, channel=MessageChannel(dropout=1.0))
+        assert lost[0, 0] == lost[0, 1] == hold  # every relay message lost: nobody hears of the target
+        assert lost[0, 2] == perfect[0, 2]  # the keeper sees the target itself
+    # agent 0 hears of two targets, the one west (via agent 1) nearer than the one east (via 2)
+    agents = torch.tensor([[[0.0, 0.0], [-0.9, 0.0], [0.9, 0.0]]])
+    targets = torch.tensor([[[-1.5, 0.0], [1.8, 0.0], [9.0, 9.0]]])
+    west = int(nearest_action(torch.tensor([-0.4, 0.0]), centres))
+    for graph in (_adjacency(agents), _lists(agents, ParticleAssignmentEnv(num_agents=3, batch_size=[1]))):
+        assert _assign(agents, targets, graph, holding, rounds=1)[0, 0] == west
+        heading = {int(_assign(agents, targets, graph, holding, rounds=1,
+                               channel=MessageChannel(noise=10.0, seed=seed))[0, 0]) for seed in range(12)}
+        assert heading == {west, east}  # the noise on the distances heard sends it either way
+
+
+def test_a_guarded_policy_relays_through_the_policys_channel_and_rendezvous_sends_nothing():
+    channel = MessageChannel(dropout=0.5, seed=1)
+    guarded = resolve_policy("guard:centralized", ParticleAssignmentEnv(num_agents=4, batch_size=[1]), channel=channel)
+    assert guarded.law.keywords["channel"] is channel
+    assert "channel" not in resolve_policy("guard:centralized", RendezvousEnv(num_agents=4, batch_size=[1]),
+                                           channel=channel).law.keywords  # its law passes no messages
 
 
 def test_assignment_guard_sends_only_the_nearer_of_two_keepers():

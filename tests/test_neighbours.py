@@ -15,8 +15,8 @@ from swarm_rl.core.neighbours import (
     is_connected_pairs,
     list_adjacency,
     neighbour_view,
-    radius_pairs,
 )
+from swarm_rl.core.cells import radius_pairs
 from swarm_rl.tasks.rendezvous import averaging_law, circumcenter_law
 from swarm_rl.modules.channel import MessageChannel
 from swarm_rl.modules.policy import DistributedPolicyNet
@@ -29,9 +29,9 @@ S, P = 8, 9
 @pytest.fixture(autouse=True, params=["cells", "all_pairs"])
 def pair_search(request, monkeypatch):
     """Every test runs with the cell list and with the all-pairs search of small sets."""
-    from swarm_rl.core import neighbours
+    from swarm_rl.core import cells
 
-    monkeypatch.setattr(neighbours, "ALL_PAIRS_BELOW", 0 if request.param == "cells" else 1 << 40)
+    monkeypatch.setattr(cells, "ALL_PAIRS_BELOW", 0 if request.param == "cells" else 1 << 40)
     return request.param
 GEOMETRY = {"d_lim": 1.0, "r_in": 0.2, "num_sectors": S}
 CENTRES = action_centres(r_in=0.2, d_lim=1.0, num_sectors=S)

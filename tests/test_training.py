@@ -224,7 +224,7 @@ def test_the_schema_gives_every_config_field_its_value_and_meaning(capsys):
     rows = {key: (value, meaning) for key, value, meaning in schema_rows(cfg)}
     leaves = {k for k in _leaf_keys(OmegaConf.to_container(cfg))}
     assert set(rows) == leaves  # every field, nothing else
-    assert [key for key, (_, meaning) in rows.items() if not meaning] == []  # each documented in config.py
+    assert [key for key, (_, meaning) in rows.items() if not meaning] == []  # each documented in fields.py
     assert rows["train.lr"][0] == "0.01" and rows["task"][0] == "'particle_assignment'"
     assert "segments per update" in rows["buffer.batch_size"][1]
     cli(["train", "--schema", "collector.prefetch=false"])

@@ -2,7 +2,7 @@
 # network's architecture comes from the init checkpoint. Reward: -1 per step until every
 # agent is within eps of the goal. init=none trains the same architecture (the imitation
 # config's) from a random start.
-# Every field is documented in swarm_rl/trainers/config.py.
+# Every field is documented in swarm_rl/trainers/fields.py.
 task: guided_navigation
 stage: finetune
 init: checkpoints/guided_navigation_n25.pt

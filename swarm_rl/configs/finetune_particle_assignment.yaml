@@ -5,7 +5,7 @@
 # checkpoints/particle_assignment_n25_ppo.pt; docs/experiments.md ("PPO fine-tuning") has
 # what they and an earlier setting measured.
 # init=none trains the same architecture (the imitation config's) from a random start.
-# Every field is documented in swarm_rl/trainers/config.py.
+# Every field is documented in swarm_rl/trainers/fields.py.
 task: particle_assignment
 stage: finetune
 init: checkpoints/particle_assignment_n25_sampled_dagger.pt  # the imitation policy these settings started from

@@ -2,7 +2,7 @@
 # architecture and observation blocks come from the init checkpoint. Reward: -1 per step until rendezvous plus
 # the decrease of the swarm diameter (potential-based shaping). init=none trains the same
 # architecture (the imitation config's) from a random start.
-# Every field is documented in swarm_rl/trainers/config.py.
+# Every field is documented in swarm_rl/trainers/fields.py.
 task: rendezvous
 stage: finetune
 init: checkpoints/rendezvous_n25.pt

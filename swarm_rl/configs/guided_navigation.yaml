@@ -3,7 +3,7 @@
 # centroid. The rendezvous config's choices (patch starts of a 100-agent swarm, DAgger
 # aggregation, episodes that go on 20 steps past the goal) for the same reasons: the
 # policy meets at K = 10 the shapes that parts of a large swarm have, and learns to stay.
-# Every field is documented in swarm_rl/trainers/config.py.
+# Every field is documented in swarm_rl/trainers/fields.py.
 task: guided_navigation
 seed: 0
 comm_size: 25

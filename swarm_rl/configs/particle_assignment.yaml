@@ -1,5 +1,5 @@
 # Imitation (DAgger) of the bottleneck-assignment expert; paper section 6.1 sizes.
-# Every field is documented in swarm_rl/trainers/config.py.
+# Every field is documented in swarm_rl/trainers/fields.py.
 task: particle_assignment
 seed: 0
 comm_size: 25

@@ -18,7 +18,7 @@
 # - The final table also runs the policy behind the connectivity shield and the guard
 #   (eval.shield, eval.guard: the row shield:guard:learned); training is unchanged.
 # docs/benchmarks.md (Training speed) has what this recipe measured; every field is documented
-# in swarm_rl/trainers/config.py and printed by `swarm-rl train --schema`.
+# in swarm_rl/trainers/fields.py and printed by `swarm-rl train --schema`.
 task: rendezvous
 seed: 0
 comm_size: 25

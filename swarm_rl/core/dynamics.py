@@ -8,7 +8,7 @@ from __future__ import annotations
 import torch
 
 from swarm_rl.core.geometry import pairwise_offsets, safe_norm
-from swarm_rl.core.neighbours import ALL_PAIRS_BELOW, radius_pairs
+from swarm_rl.core.cells import ALL_PAIRS_BELOW, radius_pairs
 
 
 def pd_control(offset: torch.Tensor, velocity: torch.Tensor, *, kp: float, kd: float) -> torch.Tensor:

@@ -1,8 +1,9 @@
 """Shared machinery of the swarm environments: specs, batched reset, seeding, failures.
 
-A task subclasses :class:`SwarmEnv` and provides the task-specific pieces: how to sample a
-state, which states are acceptable starts, the control force, the observation, the goal
-and the expert. The physics state (positions, velocities, targets, step counts) lives on
+A task subclasses :class:`SwarmEnv` and provides the task-specific pieces
+(:mod:`~swarm_rl.envs.hooks`): how to sample a state, which states are acceptable starts,
+the control force, the observation, the goal and the expert; the output is assembled in
+:mod:`~swarm_rl.envs.output` and the graph layout kept in :mod:`~swarm_rl.envs.layout`. The physics state (positions, velocities, targets, step counts) lives on
 ``self`` as one batched TensorDict that every reset updates only where ``"_reset"`` is set;
 it is also emitted under ``"state"`` for the expert and for centralized critics. The last
 output is kept too, so that a partial reset observes (and labels) only the rows it resets.
@@ -15,29 +16,27 @@ the expert's plan.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Unbounded
 from torchrl.envs import EnvBase
 
 from swarm_rl import keys
-from swarm_rl.envs import checks, rewards
-from swarm_rl.envs.layout import AgentsView, GraphLayout
+from swarm_rl.envs import checks
+from swarm_rl.envs.hooks import TaskHooks
+from swarm_rl.envs.layout import GraphLayout
+from swarm_rl.envs.output import Emission
 from swarm_rl.envs.specs import make_specs
 from swarm_rl.envs.starts import JOIN_AFTER
-from swarm_rl.core import blocks
-from swarm_rl.core.dynamics import clip_norm, double_integrator, pd_control
+from swarm_rl.core.dynamics import clip_norm, double_integrator
 from swarm_rl.core.records import BinGeometry, Gains
-from swarm_rl.core.links import link_keeping_actions, nearest_allowed
 
 NEIGHBOUR_LAYOUTS = ("dense", "sparse", "auto")
 AUTO_SPARSE_FROM = 200  # "auto": the sparse layout from this many agents on (benchmarks/env_throughput.py)
 
 
-class SwarmEnv(GraphLayout, EnvBase):
+class SwarmEnv(TaskHooks, Emission, GraphLayout, EnvBase):
     """Batched swarm of ``K`` double-integrator agents steered by discrete waypoints.
 
     Keyword Args:
@@ -158,99 +157,6 @@ class SwarmEnv(GraphLayout, EnvBase):
     u_max = property(lambda self: self.gains.u_max, doc="force limit (:attr:`gains`)")
     dt = property(lambda self: self.gains.dt, doc="integration step (:attr:`gains`)")
 
-    # ----- task hooks --------------------------------------------------------------
-    @property
-    def swarm_radius(self) -> float:
-        """Radius of the disc the initial swarm is drawn from."""
-        return self.disc_radius_for(self.num_agents)
-
-    def disc_radius_for(self, num_agents: int) -> float:
-        """Radius of the disc that holds ``num_agents`` at the starts' density."""
-        return self.disc_radius * math.sqrt(num_agents / 10)
-
-    def _state_keys(self) -> tuple[str, ...]:
-        return self._state_names  # the names of _state_specs, fixed in _make_specs
-
-    def _state_specs(self) -> dict:
-        """Unbatched specs, by name, of the physics state emitted under ``"state"``: by default
-        ``[K, 2]`` floats for each of ``positions``, ``velocities`` (a task adds its own)."""
-        k = self.num_agents
-        return {name: Unbounded(shape=(k, 2), dtype=torch.float32) for name in ("positions", "velocities")}
-
-    def _sample_states(self, n: int) -> TensorDict:
-        raise NotImplementedError
-
-    def _acceptable(self, state: TensorDict, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        """[n] bool: may this sampled state start an episode?"""
-        raise NotImplementedError
-
-    def _joined(self, state: TensorDict) -> TensorDict:
-        """Sampled states after :data:`~swarm_rl.envs.starts.JOIN_AFTER` rejected rounds,
-        changed so that more of them are acceptable (a task that needs connected starts
-        joins the few agents a large swarm leaves out); by default unchanged."""
-        return state
-
-    def _features(self, state: TensorDict, agents: AgentsView, failed: torch.Tensor | None = None) -> dict:
-        """What the task sees of a batch of states: the per-agent ``observation`` [n, K, obs]
-        (its blocks, e.g. ``agents.counts`` first), ``goal`` ([n] bool) and the task's root
-        metrics (each [n, 1]). ``agents`` is the agents' graph in the env's layout, already
-        binned (:class:`AgentsView`); ``failed`` [n, K] marks failed agents (tasks with
-        ``supports_failures`` only). Nothing here depends on the layout."""
-        raise NotImplementedError
-
-    def _observe(self, state: TensorDict, failed: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        """:meth:`_features` and the graph in the env's layout: ``adjacency`` and
-        ``neighbour_bins`` [n, K, K] (dense), or ``neighbours`` and ``neighbour_bins``
-        [n, K, D] (sparse, :attr:`sparse`)."""
-        agents = self._agents_view(state["positions"])
-        features = self._features(state, agents, failed)
-        return {**features, self.graph_key[-1]: agents.graph, keys.NEIGHBOUR_BINS[-1]: agents.bins}
-
-    def _expert(self, state: TensorDict, failed: torch.Tensor | None = None) -> torch.Tensor:
-        raise NotImplementedError
-
-    def _expert_entries(self, state: TensorDict, failed: torch.Tensor | None, previous: TensorDict | None,
-                        graph: torch.Tensor) -> dict:
-        """The expert's entries of the output by key: its label [n, K] and, for an expert
-        that warm-starts from its last plan, that plan (read back from ``previous``, the
-        output the states were stepped from; ``None`` at a reset). ``graph``: the states'
-        adjacency [n, K, K] (sparse layout: neighbour lists [n, K, D])."""
-        return {keys.EXPERT_ACTION: self._expert(state, failed)}
-
-    def _expert_plan_specs(self) -> dict:
-        """Unbatched specs, by key, of the plan entries of :meth:`_expert_entries`."""
-        return {}
-
-    def _reward(self, state: TensorDict, obs: dict, terminated: torch.Tensor, previous: TensorDict | None) -> torch.Tensor:
-        """[n, 1] team reward of arriving in ``state`` (metrics ``obs``) from the output
-        ``previous`` (``None`` at a reset, where the reward is never emitted)."""
-        return rewards.step_penalty(terminated, self.step_penalty)
-
-    def _control(self, state: TensorDict, offsets: torch.Tensor) -> torch.Tensor:
-        return pd_control(offsets, state["velocities"], kp=self.kp, kd=self.kd)
-
-    def _observation_dim(self) -> int:
-        """Length of the task's own part of an agent's observation."""
-        return self.num_bins
-
-    @property
-    def observation_dim(self) -> int:
-        """Length of one agent's observation (the task's blocks and :attr:`observe`)."""
-        return self._observation_dim() + self.num_bins * len(self.observe)
-
-    @property
-    def observation_scales(self) -> tuple[float | None, ...] | None:
-        """Per ``P``-wide block of the observation: ``None`` for the task's blocks (counts), the
-        factor a network multiplies a further block by (:data:`swarm_rl.core.blocks.SCALES`);
-        ``None`` when there are no further blocks."""
-        if not self.observe:
-            return None
-        return (None,) * (self._observation_dim() // self.num_bins) + tuple(blocks.SCALES[b] for b in self.observe)
-
-    def _extra_specs(self) -> dict:
-        """Task-specific root observation specs (unbatched)."""
-        return {}
-
     # ----- seeding and sampling ----------------------------------------------------
     def _set_seed(self, seed: int | None) -> None:
         self.rng = torch.Generator(device="cpu")  # the same starts on every device
@@ -347,58 +253,3 @@ class SwarmEnv(GraphLayout, EnvBase):
             supported=self.supports_failures, task=self.task,
         )
         return None if failure_step is None else failure_step.to(self.device)
-
-    def _output(self, state: TensorDict, failed: torch.Tensor | None = None, previous: TensorDict | None = None) -> TensorDict:
-        """Everything the env emits about a batch of states (any batch size ``[n]``);
-        ``failed`` [n, K] marks failed agents, ``previous`` is the output of the states they
-        were stepped from (for rewards that count changes)."""
-        obs = self._observe(state, failed)
-        goal = obs.pop("goal").unsqueeze(-1)  # [n, 1]
-        terminated = goal
-        if self.goal_hold:  # terminate once the goal has held goal_hold more steps
-            run = goal.long() if previous is None else torch.where(goal, previous[keys.GOAL_STEPS] + 1, 0)
-            obs[keys.GOAL_STEPS] = run
-            terminated = run > self.goal_hold
-        truncated = state["step_count"] >= self.horizon
-        k = self.num_agents
-        graph = ("neighbours", "neighbour_bins") if self.sparse else ("adjacency", "neighbour_bins")
-        agents = {name: obs.pop(name) for name in ("observation", *graph)}
-        if self.observe:
-            agents["observation"] = torch.cat([agents["observation"], *self._blocks(state, agents[graph[0]],
-                                                                                   agents["neighbour_bins"])], dim=-1)
-        agents["reward"] = self._reward(state, obs, terminated, previous).unsqueeze(-2).expand(-1, k, 1)
-        out = TensorDict(
-            {
-                keys.AGENTS: TensorDict(agents, batch_size=[*state.batch_size, k], device=self.device),
-                keys.STATE: state.select(*self._state_keys()),
-                keys.STEP_COUNT: state["step_count"],
-                "done": terminated | truncated,
-                "terminated": terminated,
-                "truncated": truncated,
-                **obs,
-            },
-            batch_size=state.batch_size,
-            device=self.device,
-        )
-        if self.expert_labels:
-            graph = agents[graph[0]]
-            for key, value in self._expert_entries(state, failed, previous, graph).items():
-                out.set(key, value)
-            if self.shield_labels:
-                out.set(keys.EXPERT_ACTION, self._shielded(out.get(keys.EXPERT_ACTION), state, graph))
-        return out
-
-    def _blocks(self, state: TensorDict, graph: torch.Tensor, bins: torch.Tensor) -> list[torch.Tensor]:
-        """The further observation blocks (:attr:`observe`), each [n, K, P]."""
-        made = {
-            "agent_ranges": lambda: blocks.agent_ranges(state["positions"], graph, bins, d_lim=self.d_lim,
-                                                        num_bins=self.num_bins),
-            "previous_action": lambda: blocks.previous_action(state["previous_action"], self.num_bins),
-        }
-        return [made[name]() for name in self.observe]
-
-    def _shielded(self, action: torch.Tensor, state: TensorDict, graph: torch.Tensor) -> torch.Tensor:
-        """The labels [n, K] with every action that could break a visibility link replaced."""
-        allowed = link_keeping_actions(state["positions"], state["velocities"], graph, self.action_centres,
-                                       d_lim=self.d_lim, **self.gains.as_dict())
-        return nearest_allowed(action, allowed, self.action_centres)

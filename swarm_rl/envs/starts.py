@@ -54,7 +54,7 @@ import numpy as np
 import torch
 
 from swarm_rl.core.geometry import pairwise_squared_distances, visibility
-from swarm_rl.core.neighbours import radius_pairs
+from swarm_rl.core.cells import radius_pairs
 
 JOIN_AFTER = 50  # rejected draws of a swarm before its few stragglers are joined
 JOIN_SHARE = 0.01  # at most this share of a swarm's agents outside its largest component

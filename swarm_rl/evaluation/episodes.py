@@ -118,7 +118,7 @@ def _run(env, policy, *, max_steps: int, record: bool, hold_steps: int) -> Episo
 def _start_links(positions: torch.Tensor, d_lim: float) -> tuple[torch.Tensor, torch.Tensor]:
     """The visibility links of the start as flat (swarm, agent) index pairs, each once (a
     cell list for large swarms: O(K * degree))."""
-    from swarm_rl.core.neighbours import radius_pairs
+    from swarm_rl.core.cells import radius_pairs
 
     pairs = radius_pairs(positions, radius=d_lim)
     keep = pairs.row < pairs.col

@@ -35,7 +35,8 @@ def resolve_policy(name: str, env, *, channel=None, named=None):
     ``NAME`` behind the connectivity shield (:mod:`swarm_rl.deploy.shield`), which
     replaces every action that could break a visibility link; ``guard:NAME`` behind the
     task's guard (:mod:`swarm_rl.deploy.guard`), which replaces an action where the
-    agent's own view shows it wrong (a "hold" with work in sight); both: ``shield:guard:NAME``
+    agent's own view shows it wrong (a "hold" with work in sight; a guard that relays
+    messages sends them through ``channel`` too); both: ``shield:guard:NAME``
     (the shield outermost, so it filters the guard's actions too). ``named``: further names,
     ``{name: factory(env, channel) -> policy}`` (a trainer's ``"learned"``)."""
     shield, guard, inner = _wrappers(name)
@@ -51,7 +52,7 @@ def resolve_policy(name: str, env, *, channel=None, named=None):
     else:
         policy = make_law_policy(inner, env)
     if guard:
-        policy = make_guard(policy, env)
+        policy = make_guard(policy, env, channel=channel)  # its messages through the policy's channel
     if shield:
         from swarm_rl.deploy.shield import ConnectivityShield
 

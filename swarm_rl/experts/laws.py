@@ -60,3 +60,18 @@ def seen_values(values: torch.Tensor, graph: torch.Tensor) -> torch.Tensor:
     return _gather_seen(values, _seen_indices(graph))
 
 
+
+
+def delivered_links(channel, graph: torch.Tensor) -> torch.Tensor | None:
+    """One round of messages between neighbours through ``channel`` (a
+    :class:`~swarm_rl.modules.channel.MessageChannel`), in :func:`local_view`'s order: [*B,
+    K, N] bool, ``True`` where agent ``i`` hears the agent in that slot (an agent always
+    hears itself); ``None``: every message arrives."""
+    if graph.dtype == torch.bool:
+        return channel.delivered(graph, None)
+    links = channel.delivered(graph, None, neighbours=graph)  # [*B, K, D] per listed neighbour
+    if links is None:
+        return None
+    own = torch.arange(graph.shape[-2], device=graph.device).expand(*graph.shape[:-1]).unsqueeze(-1)
+    order = torch.cat([graph, own], dim=-1).sort(-1).indices  # where _seen_indices files each entry
+    return torch.cat([links, links.new_ones(*links.shape[:-1], 1)], dim=-1).gather(-1, order)

@@ -21,7 +21,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from swarm_rl.sweep.spec import OWNED, Run
-from swarm_rl.trainers.config import TrainConfig
+from swarm_rl.trainers.fields import TrainConfig
 
 RUN_FILE, DONE_FILE = "run.json", "done.json"
 

@@ -32,13 +32,16 @@ class LawSpec:
     the graph, :data:`~swarm_rl.keys.ADJACENCY`, replaced by the neighbour lists on the sparse
     layout); ``optional_keys`` maps keyword arguments to keys passed only when present
     (faults); ``params`` names constants of the env (``d_lim``, ``dt``, ``kp``, ...) bound
-    once when the policy is built.
+    once when the policy is built. ``messages``: a guard law that passes messages between
+    neighbours takes ``channel=`` (the policy's :class:`~swarm_rl.modules.channel.MessageChannel`),
+    so the message faults of an evaluation reach it too.
     """
 
     law: Callable
     in_keys: tuple
     optional_keys: Mapping[str, tuple] = field(default_factory=dict)
     params: tuple[str, ...] = ()
+    messages: bool = False
 
     def __post_init__(self):
         known = [f.name for f in fields(BinGeometry)] + [f.name for f in fields(Gains)]
@@ -125,6 +128,6 @@ class Task:
 
     def config_path(self, stage: str = "imitation") -> Path | None:
         """The default training config of ``stage`` (``imitation`` or ``finetune``); ``None``:
-        the config's own defaults (:class:`~swarm_rl.trainers.config.TrainConfig`)."""
+        the config's own defaults (:class:`~swarm_rl.trainers.fields.TrainConfig`)."""
         path = self.config if stage == "imitation" else self.finetune_config
         return None if path is None else Path(path)

@@ -112,10 +112,12 @@ def guard_law(task: str) -> LawSpec:
     return spec
 
 
-def make_guard(policy, env) -> Guard:
-    """``policy`` behind the guard of ``env``'s task (:func:`guard_law`)."""
+def make_guard(policy, env, *, channel=None) -> Guard:
+    """``policy`` behind the guard of ``env``'s task (:func:`guard_law`); a law that passes
+    messages (``LawSpec.messages``) sends them through ``channel`` (``None``: perfect)."""
     spec = guard_law(env.task)
-    law = partial(spec.bind(env.geometry, env.gains), eps=env.eps)
+    law = partial(spec.bind(env.geometry, env.gains), eps=env.eps,
+                  **({"channel": channel} if spec.messages else {}))
     return Guard(policy, law, _graph_keys(spec, env), centres=env.action_centres, optional_keys=spec.optional_keys)
 
 

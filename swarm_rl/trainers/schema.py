@@ -2,7 +2,7 @@
 
 ``swarm-rl train --schema [overrides]`` prints, for each ``section.field``, the value the run
 would get (the dataclass default, the task's YAML, then the overrides) and the meaning,
-which is the comment written beside or above the field in :mod:`swarm_rl.trainers.config`
+which is the comment written beside or above the field in :mod:`swarm_rl.trainers.fields`
 (one source: the comments there are the documentation).
 """
 
@@ -17,7 +17,7 @@ import tokenize
 
 from omegaconf import DictConfig, OmegaConf
 
-from swarm_rl.trainers import config as config_module
+from swarm_rl.trainers import fields as config_module
 
 
 def _comments(source: str) -> dict[int, str]:

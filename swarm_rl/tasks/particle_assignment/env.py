@@ -13,7 +13,8 @@ from swarm_rl.envs._base import SwarmEnv
 from swarm_rl.envs.checks import non_negative, positive
 from swarm_rl.core.dynamics import pd_control, repulsion
 from swarm_rl.core.geometry import edge_bins_and_counts
-from swarm_rl.core.neighbours import cover_counts, is_connected_pairs, radius_pairs, within
+from swarm_rl.core.cells import cover_counts, radius_pairs, within
+from swarm_rl.core.neighbours import is_connected_pairs
 from swarm_rl.envs.rewards import assignment_reward
 from swarm_rl.envs.starts import sample_disc
 from swarm_rl.tasks.particle_assignment.laws import warm_assignment_expert

@@ -1,15 +1,16 @@
 """Particle assignment's guard law (``guard:NAME``, :mod:`swarm_rl.deploy.guard`): a holding
 agent with an uncovered target in sight heads for it, keepers stay, a relay draws free
-agents towards targets out of sight."""
+agents towards targets out of sight. The relay's messages go through the policy's
+:class:`~swarm_rl.modules.channel.MessageChannel`, so its dropout and noise reach them."""
 
 from __future__ import annotations
 
 import torch
 
 from swarm_rl.core.geometry import nearest_action, safe_norm
-from swarm_rl.core.neighbours import cover_counts, radius_pairs
+from swarm_rl.core.cells import cover_counts, radius_pairs
 from swarm_rl.deploy.guard import holds, step_towards
-from swarm_rl.experts.laws import local_view, seen_values
+from swarm_rl.experts.laws import delivered_links, local_view, seen_values
 
 
 RELAY_ROUNDS = 8  # message rounds per step of the particle-assignment guard's relay (one number each)
@@ -25,6 +26,7 @@ def assignment_guard(
     eps: float,
     d_lim: float,
     rounds: int = RELAY_ROUNDS,
+    channel=None,
 ) -> torch.Tensor:
     """``action``, except for the agents whose view shows it wrong (module docstring).
 
@@ -41,7 +43,9 @@ def assignment_guard(
       length to an uncovered target, its own sight's distance refined over ``rounds``
       message rounds (each agent sends one number to those it sees, per round), so that a
       target seen by someone up to ``rounds`` hops away draws it towards the neighbour that
-      lies on the shortest path.
+      lies on the shortest path. The numbers travel through ``channel`` (a
+      :class:`~swarm_rl.modules.channel.MessageChannel`; ``None``: a perfect one): each
+      round's message ``j -> i`` is lost or noisy as the channel's faults say.
 
     positions [*B, K, 2], targets [*B, M, 2], graph: adjacency [*B, K, K] bool or neighbour
     lists [*B, K, D], centres [P, 2], action [*B, K] the policy's -> [*B, K] int64. Every test
@@ -92,7 +96,12 @@ def assignment_guard(
     link = safe_norm(offsets)
     others_only = seen & (link > 0)
     for _ in range(rounds):
-        via = torch.where(others_only, seen_values(reach.view(*shape, 1), graph).reshape(flat, n) + link, torch.inf)
+        heard, links = seen_values(reach.view(*shape, 1), graph).reshape(flat, n), others_only
+        if channel is not None and not channel.perfect:
+            heard = channel.corrupt(heard)
+            delivered = delivered_links(channel, graph)  # None: no message lost
+            links = links if delivered is None else links & delivered.reshape(flat, n)
+        via = torch.where(links, heard + link, torch.inf)
         best, hop = via.min(-1)  # the neighbour on the shortest path heard of this round
         reach = torch.minimum(reach, best)
     relay = ~keeper & holding & ~sees_uncovered & best.isfinite()
