@@ -4,8 +4,10 @@ from __future__ import annotations
 
 
 def train(cfg, *, resume: bool = False, progress: bool = True) -> dict:
-    """The trainer of ``cfg.stage`` on a validated config: what ``swarm-rl train`` runs."""
+    """The trainer of ``cfg.stage`` on a validated config, phase by phase when it has a
+    ``curriculum`` (:mod:`swarm_rl.trainers.curriculum`): what ``swarm-rl train`` runs."""
     from swarm_rl.trainers import dagger, finetune_ppo
+    from swarm_rl.trainers.curriculum import train_phases
 
     trainer = finetune_ppo if cfg.stage == "finetune" else dagger
-    return trainer.train(cfg, resume=resume, progress=progress)
+    return train_phases(cfg, trainer.train, resume=resume, progress=progress)

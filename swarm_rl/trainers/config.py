@@ -109,6 +109,10 @@ def _check(cfg: DictConfig) -> None:
     need(cfg.logger.backend in ("csv", "tensorboard", "none"), "logger.backend",
          "must be 'csv', 'tensorboard' or 'none'")
     need(cfg.logger.checkpoint_interval >= 1, "logger.checkpoint_interval", "must be >= 1")
+    if cfg.curriculum:  # every phase's config checked before anything trains
+        from swarm_rl.trainers.curriculum import phases
+
+        phases(cfg)
 
 
 def load_config(overrides: list[str] | None = None, *, base: dict | None = None) -> DictConfig:

@@ -124,7 +124,7 @@ class EvalSection:
     interval: int = 50  # batches between evaluations (0: none during training)
     agents: list = field(default_factory=lambda: [10])  # K during training-time evaluation
     trials: int = 10  # episodes per K during training
-    final_agents: list = field(default_factory=lambda: [10, 20, 50, 100])  # K of the final table
+    final_agents: list = field(default_factory=lambda: [10, 20, 50, 100])  # K of the final table ([]: none)
     final_trials: int = 25  # episodes per K of the final table
     baselines: list = field(default_factory=lambda: ["centralized", "circumcenter"])  # laws beside it in every table
     seed: int = 1000  # seed of evaluation initial states (distinct from training seeds)
@@ -170,3 +170,7 @@ class TrainConfig:
     train: TrainSection = field(default_factory=TrainSection)
     eval: EvalSection = field(default_factory=EvalSection)
     logger: LoggerSection = field(default_factory=LoggerSection)
+    # phases trained after this config, each from the policy the one before left: a list of
+    # override maps, e.g. [{env.num_agents: 50, env.start: mixed, train.iterations: 50}];
+    # the last phase writes logger.out_dir, the others logger.out_dir/phase<i> (curriculum.py)
+    curriculum: list = field(default_factory=list)

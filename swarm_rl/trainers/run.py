@@ -149,19 +149,23 @@ class Run:
             save(done, metrics)
 
     def finish(self, collection) -> list[dict]:
-        """Stop the collector; the final table (baselines and the learned policy, on
-        ``eval.workers`` processes; the periodic evaluations stay in this process, too small
-        to pay for starting workers), its files and ``policy.pt``."""
+        """Stop the collector; ``policy.pt``; the final table (baselines and the learned
+        policy, on ``eval.workers`` processes; the periodic evaluations stay in this process,
+        too small to pay for starting workers) and its files, unless ``eval.final_agents`` is
+        empty."""
         collection.shutdown()
         cfg = self.cfg
+        last = self.saved if self.saved is not None else ckpt.load(self.checkpoint_path)  # a finished run resumed
+        ckpt.export_policy(last, self.out_dir / "policy.pt")  # the same fields either way
+        if not cfg.eval.final_agents:  # e.g. a curriculum phase before the last
+            print(f"wrote {self.checkpoint_path} and {self.out_dir / 'policy.pt'}")
+            return []
         workers = cfg.eval.workers  # "auto": every core unless the table is small
         wrappers = (SHIELD_PREFIX if cfg.eval.shield else "") + (GUARD_PREFIX if cfg.eval.guard else "")
         deployed = f"{wrappers}learned"  # as a robot runs it
         policies = [*cfg.eval.baselines, "learned", *([deployed] if wrappers else [])]
         rows = self.evaluate(list(cfg.eval.final_agents), cfg.eval.final_trials, policies, workers=workers)
         write_results(rows, self.out_dir / "eval")
-        last = self.saved if self.saved is not None else ckpt.load(self.checkpoint_path)  # a finished run resumed
-        ckpt.export_policy(last, self.out_dir / "policy.pt")  # the same fields either way
         print(format_table(rows))
         print(f"wrote {self.checkpoint_path}, {self.out_dir / 'policy.pt'} and {self.out_dir / 'eval'}")
         return rows
