@@ -124,7 +124,10 @@ def radius_pairs(origins: torch.Tensor, points: torch.Tensor | None = None, *, r
         shift = (start[a:b].reshape(-1) - (c.cumsum(0) - c)).to(index_type)  # strip's first point minus its offset
         strip = torch.arange(len(c), device=o.device, dtype=index_type).repeat_interleave(c)  # [C]
         seen = shift.index_select(0, strip).add_(torch.arange(len(strip), device=o.device, dtype=index_type))
-        origin = torch.arange(a, b, device=o.device, dtype=index_type).repeat_interleave(per_origin[a:b])
+        if exclude_self:  # two strips per origin
+            origin = (strip >> 1).add_(a)
+        else:
+            origin = torch.arange(a, b, device=o.device, dtype=index_type).repeat_interleave(per_origin[a:b])
         dx = px.index_select(0, seen).sub_(ox.index_select(0, origin))
         dy = py.index_select(0, seen).sub_(oy.index_select(0, origin))
         sq = dx * dx + dy * dy
@@ -134,12 +137,17 @@ def radius_pairs(origins: torch.Tensor, points: torch.Tensor | None = None, *, r
                        dx.index_select(0, kept), dy.index_select(0, kept), sq.index_select(0, kept)))
         a = b
     row, col, dx, dy, sq = (torch.cat(parts) for parts in zip(*pieces))
+    # the dense path's order, by (i, j): key (b K + i) M + j for the pair (b K + i, b M + j),
+    # that is M (row - b) + col, with b (the swarm) looked up per row
+    key_type = torch.int32 if len(per_origin) * m < 2**31 else torch.int64  # int32 sorts ~8x faster
+    swarm = torch.arange(o.shape[0], device=o.device, dtype=key_type).repeat_interleave(k).index_select(0, row)
+    row_k, col_k = row.to(key_type), col.to(key_type)
+    key = (row_k - swarm) * m + col_k
     if exclude_self:  # both directions; -(x_j - x_i) is exactly x_i - x_j
+        key = torch.cat([key, (col_k - swarm) * m + row_k])
         row, col, dx, dy, sq = torch.cat([row, col]), torch.cat([col, row]), torch.cat([dx, -dx]), \
             torch.cat([dy, -dy]), torch.cat([sq, sq])
-    local = col - row.div(k, rounding_mode="floor") * m  # j within its swarm
-    key_type = torch.int32 if len(per_origin) * m < 2**31 else torch.int64  # int32 sorts ~8x faster
-    rank = (row.to(key_type) * m + local.to(key_type)).argsort()  # the dense path's order: by (i, j)
+    rank = key.argsort()
     return Pairs(*(t.index_select(0, rank) for t in (row, col, dx, dy, sq)))
 
 

@@ -80,7 +80,8 @@ def neighbour_view(
         pairs.dx, pairs.dy, pairs.row, pairs.col, num_rows=num_rows, r_in=r_in,
         num_sectors=num_sectors, groups=groups, num_groups=num_groups,
     )
-    local = pairs.col - pairs.row.div(k, rounding_mode="floor") * m
+    swarm_start = torch.arange(math.prod(batch), device=origins.device).mul_(m).repeat_interleave(k)
+    local = pairs.col - swarm_start.index_select(0, pairs.row)  # j within its swarm
     index, list_bins = to_lists(pairs.row, [local, bins], [m, 1 + num_sectors], num_rows=num_rows)
     shape = (*batch, k, index.shape[-1])
     return NeighbourView(index.view(shape), list_bins.view(shape), counts.view(*batch, k, -1), pairs)
