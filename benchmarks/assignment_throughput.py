@@ -7,16 +7,16 @@ Agent-steps per second of ``ParticleAssignmentEnv`` with random actions through
 warm-started exact solver (:mod:`swarm_rl.core.assignment_warm`, the env's expert).
 
     python benchmarks/assignment_throughput.py                 # K = 100, B = 32 and K = 1000, B = 1
-    python benchmarks/assignment_throughput.py --points 100x32 --seconds 5
+    python benchmarks/assignment_throughput.py --points 100x32 --seconds 5 --json out.json
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import platform
 import time
 
+import results_file
 from env_throughput import measure
 
 
@@ -31,10 +31,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--points", type=_points, default=[(100, 32), (1000, 1)], help="KxB,KxB,...")
     parser.add_argument("--seconds", type=float, default=5.0, help="timed duration per run (at least 5 steps)")
+    parser.add_argument("--json", help="also write the rows, machine and load to this JSON file")
     args = parser.parse_args()
+    about, rows = results_file.machine(), []
 
-    print(f"machine: {platform.machine()}, {platform.processor() or 'unknown cpu'}, python "
-          f"{platform.python_version()}, 1 torch thread, load average {os.getloadavg()[0]:.1f} at start")
+    print(f"machine: {about['cpu']}, {about['cores']} cores, python {about['python']}, 1 torch thread, "
+          f"load average {about['load_start']:.1f} at start")
     print("| K | B | expert | agent-steps/s | ms/step | warm / cold |")
     print("|---:|---:|---|---:|---:|---:|")
     start = time.time()
@@ -49,7 +51,11 @@ def main() -> None:
             ratio = f"{r['agent_steps_per_s'] / cold:.1f}x" if name == "warm exact" else ""
             print(f"| {k} | {b} | {name} | {r['agent_steps_per_s']:,.0f} | {r['ms_per_step']:.2f} | {ratio} |",
                   flush=True)
+            rows.append({"K": k, "B": b, "expert": name, **r,
+                         "warm_over_cold": r["agent_steps_per_s"] / cold if name == "warm exact" else None,
+                         "over_unlabelled": r["cpu_ms_per_step"] / runs["none (no labels)"]["cpu_ms_per_step"]})
     print(f"wall time {time.time() - start:.0f} s, load average {os.getloadavg()[0]:.1f} at the end")
+    results_file.write(args.json, rows, about, seconds=args.seconds)
 
 
 if __name__ == "__main__":

@@ -23,12 +23,13 @@ with ``reset(set_state=True)``; the random actions then spread it out again slow
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing as mp
-import platform
+import sys
 import resource
 import time
 from queue import Empty
+
+import results_file
 
 
 SCALING_AGENTS = [10, 100, 1000, 3000, 10000]
@@ -49,7 +50,7 @@ def _measure(task: str, k: int, b: int, labels: bool, layout: str, seconds: floa
     if cold_expert:  # the expert as it was before its warm start: one cold solve per swarm and step
         from swarm_rl.tasks.particle_assignment import assignment_expert
 
-        env._expert_entries = lambda state, failed, previous: {
+        env._expert_entries = lambda state, failed, previous, graph: {
             keys.EXPERT_ACTION: assignment_expert(state["positions"], state["targets"], env.action_centres)}
     gen = torch.Generator(device=device).manual_seed(0)
     start = time.perf_counter()
@@ -136,9 +137,9 @@ def main() -> None:
     layouts = args.neighbours.split(",")
     label_options = {"no": (False,), "yes": (True,), "both": (False, True)}[args.labels]
 
-    machine = (f"{platform.machine()}, {platform.processor() or 'unknown cpu'}, "
-               f"python {platform.python_version()}, 1 torch thread, device {args.device}")
-    print(f"machine: {machine}")
+    about = {**results_file.machine(), "device": args.device, "torch_threads": 1}
+    print(f"machine: {about['cpu']}, {about['cores']} cores, python {about['python']}, 1 torch thread, "
+          f"device {args.device}, load {about['load_start']}")
     print("| task | K | B | expert labels | neighbours | closer | list width | agent-steps/s | ms/step | CPU ms/step "
           f"| reset s | peak {'GPU' if args.device.startswith('cuda') else 'RSS'} MiB | sparse/dense |")
     print("|---|---:|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
@@ -165,10 +166,7 @@ def main() -> None:
                               f"{r['peak_mib']:.0f} | {ratio} |", flush=True)
                         rows.append({"task": task, "K": k, "B": b, "labels": labels, "neighbours": layout,
                                      "closer": closer, **r})
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"machine": machine, "seconds": args.seconds, "rows": rows}, f, indent=1)
-        print(f"wrote {args.json}")
+    results_file.write(args.json, rows, about, seconds=args.seconds, command=" ".join(sys.argv[1:]))
 
 
 if __name__ == "__main__":
