@@ -109,6 +109,12 @@ def _check(cfg: DictConfig) -> None:
     need(cfg.logger.backend in ("csv", "tensorboard", "none"), "logger.backend",
          "must be 'csv', 'tensorboard' or 'none'")
     need(cfg.logger.checkpoint_interval >= 1, "logger.checkpoint_interval", "must be >= 1")
+    need(not cfg.env.mix or cfg.stage == "imitation", "env.mix", "is for imitation only (PPO learns on-policy)")
+    need(not cfg.env.mix or cfg.buffer.capacity > 0, "env.mix", "needs buffer.capacity > 0 (a buffer per size)")
+    if cfg.env.mix:
+        from swarm_rl.trainers.mix import mix_configs
+
+        mix_configs(cfg)
     if cfg.curriculum:  # every phase's config checked before anything trains
         from swarm_rl.trainers.curriculum import phases
 

@@ -36,6 +36,10 @@ class EnvSection:
     # label with the expert's actions as filtered by the connectivity shield (the allowed
     # action nearest the expert's), so that the policy learns to keep its links itself
     shield_labels: bool = False
+    # imitation: further training swarms collected beside these every batch, each a map of
+    # num_agents, num_envs, start, patch_of (e.g. [{num_agents: 50, num_envs: 20, start:
+    # mixed}]); every update averages the loss over a segment batch of each (mix.py)
+    mix: list = field(default_factory=list)
 
 
 @dataclass

@@ -78,13 +78,17 @@ class Run:
     def checkpoint_path(self) -> Path:
         return self.out_dir / "checkpoint.pt"
 
-    def collection(self, policy, *, inflow_shape, prefetch: bool = False) -> Any:
+    def collection(self, policy, *, inflow_shape, prefetch: bool = False, mixed=None) -> Any:
         """The run's collector (one process, ``collector.workers`` processes or Ray actors);
-        ``prefetch``: its workers collect a batch ahead (:class:`~swarm_rl.trainers.collect.Collection`)."""
+        ``prefetch``: its workers collect a batch ahead (:class:`~swarm_rl.trainers.collect.Collection`);
+        ``mixed``: a :class:`~swarm_rl.trainers.mix.MixedEnv`'s instead of the run's env."""
         c = self.cfg.collector
-        return make_collection(base_env=self.env, env_kwargs=self.env_kwargs, inflow_shape=inflow_shape,
-                               policy=policy, steps=c.steps_per_batch, seed=self.cfg.seed, workers=self.workers,
-                               backend=c.backend, ray_address=c.ray_address, threads=self.cfg.train.threads,
+        env, env_kwargs, seed = (self.env, self.env_kwargs, self.cfg.seed) if mixed is None else (
+            mixed.env, mixed.env_kwargs, mixed.seed)
+        return make_collection(base_env=env, env_kwargs=env_kwargs, inflow_shape=inflow_shape,
+                               policy=policy, steps=c.steps_per_batch, seed=seed,
+                               workers=min(self.workers, env.batch_size[0]), backend=c.backend,
+                               ray_address=c.ray_address, threads=self.cfg.train.threads,
                                device=self.device, exploration=c.exploration, prefetch=prefetch)
 
     def restore(self, net, optimizer, modules: Mapping[str, torch.nn.Module] | None = None) -> int:
