@@ -166,7 +166,7 @@ def test_the_cli_pins_the_kernels_before_torch_runs_any_and_records_them(tmp_pat
                     "env.num_envs=2", "collector.steps_per_batch=6", "loss.segment_length=3", "model.hidden=[8]",
                     "comm_size=2", "eval.interval=0", "eval.final_agents=[3]", "eval.final_trials=1",
                     "eval.baselines=[]", "logger.backend=none", "train.iterations=1", "collector.workers=1",
-                    "collector.prefetch=false",
+                    "collector.prefetch=false", "curriculum=[]",
                     f"logger.out_dir={tmp_path}"],
                    env=env, capture_output=True, check=True)
     recorded = ckpt.load(tmp_path / "policy.pt")["numerics"]

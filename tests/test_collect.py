@@ -19,7 +19,7 @@ TINY = [
     f"env.num_agents={K}", f"env.num_envs={E}", "collector.prefetch=false", "env.params={horizon: 40}",
     f"collector.steps_per_batch={T}", "loss.segment_length=3", "model.hidden=[16,16]", "comm_size=4",
     "eval.interval=0", "eval.final_agents=[3]", "eval.final_trials=2", "eval.baselines=[]", "logger.backend=none",
-    "buffer.capacity=20", "buffer.batch_size=4",
+    "buffer.capacity=20", "buffer.batch_size=4", "curriculum=[]",
 ]
 
 

@@ -35,7 +35,7 @@ TINY = [
     "env.num_agents=3", "env.num_envs=4",
     "collector.prefetch=false", "env.params={horizon: 40}", "collector.steps_per_batch=12", "loss.segment_length=3",
     "model.hidden=[16,16]", "eval.interval=0", "eval.final_agents=[3]", "eval.final_trials=2",
-    "eval.baselines=[]", "logger.backend=none", "buffer.capacity=20", "buffer.batch_size=4",
+    "eval.baselines=[]", "logger.backend=none", "buffer.capacity=20", "buffer.batch_size=4", "curriculum=[]",
 ]
 ITERATIONS = 4
 HANG_S = 600  # a guard against a hung Ray run, not a speed limit: a loaded 2-core machine takes minutes
