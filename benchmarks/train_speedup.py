@@ -28,9 +28,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def machine() -> str:
     """The CPU model and the cores this process may use."""
-    model = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                  if line.startswith("model name")), "unknown CPU") if Path("/proc/cpuinfo").exists() else "unknown CPU"
-    return f"{model}, {len(os.sched_getaffinity(0))} cores"
+    from swarm_rl.numerics import cpu_model
+
+    return f"{cpu_model()}, {len(os.sched_getaffinity(0))} cores"
 
 
 def run(checkout: Path, out: Path, overrides: list[str]) -> dict:

@@ -97,11 +97,11 @@ def list_adjacency(neighbours: torch.Tensor) -> torch.Tensor:
     return dense.scatter_(-1, neighbours, True)[..., :k]
 
 
-def is_connected_pairs(pairs: Pairs, *, batch: tuple[int, ...], num_agents: int) -> torch.Tensor:
-    """Whether each swarm's graph (the pairs' edges, undirected) is connected: connected
-    components of the edge list (``scipy.sparse.csgraph``), ``O(K + E)``.
+def component_labels(pairs: Pairs, *, batch: tuple[int, ...], num_agents: int) -> torch.Tensor:
+    """The connected component of every agent in its swarm's graph (the pairs' edges,
+    undirected; ``scipy.sparse.csgraph``, ``O(K + E)``): labels unique across the batch.
 
-    -> [*batch] bool
+    -> [*batch, K] int64
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
@@ -110,7 +110,13 @@ def is_connected_pairs(pairs: Pairs, *, batch: tuple[int, ...], num_agents: int)
     row, col = pairs.row.cpu().numpy(), pairs.col.cpu().numpy()
     graph = coo_matrix((np.ones(len(row), dtype=np.int8), (row, col)), shape=(n, n))
     _, labels = connected_components(graph, directed=True, connection="weak")
-    labels = torch.from_numpy(labels).to(pairs.row.device).view(*batch, num_agents)
+    return torch.from_numpy(labels).to(pairs.row.device).view(*batch, num_agents)
+
+
+def is_connected_pairs(pairs: Pairs, *, batch: tuple[int, ...], num_agents: int) -> torch.Tensor:
+    """Whether each swarm's graph (the pairs' edges, undirected) is connected
+    (:func:`component_labels`). -> [*batch] bool"""
+    labels = component_labels(pairs, batch=batch, num_agents=num_agents)
     return (labels == labels[..., :1]).all(-1)
 
 

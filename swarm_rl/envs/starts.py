@@ -55,6 +55,7 @@ import torch
 
 from swarm_rl.core.geometry import pairwise_squared_distances, visibility
 from swarm_rl.core.cells import radius_pairs
+from swarm_rl.core.neighbours import component_labels
 
 JOIN_AFTER = 50  # rejected draws of a swarm before its few stragglers are joined
 JOIN_SHARE = 0.01  # at most this share of a swarm's agents outside its largest component
@@ -253,15 +254,11 @@ def join_stragglers(positions: torch.Tensor, d_lim: float, *, max_share: float =
 
     positions [n, K, 2] -> [n, K, 2]
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
 
     n, k, _ = positions.shape
     pairs = radius_pairs(positions, radius=d_lim)
-    graph = coo_matrix((np.ones(len(pairs.row), dtype=np.int8), (pairs.row.cpu().numpy(), pairs.col.cpu().numpy())),
-                       shape=(n * k, n * k))
-    labels = connected_components(graph, directed=True, connection="weak")[1].reshape(n, k)
+    labels = component_labels(pairs, batch=(n,), num_agents=k).cpu().numpy()
     out = positions.detach().cpu().double().numpy().copy()
     for s in range(n):
         counts = np.bincount(labels[s] - labels[s].min())

@@ -37,12 +37,18 @@ def _local_view_of_lists(positions: torch.Tensor, neighbours: torch.Tensor, rela
     return _gather_seen(positions, seen) - positions.unsqueeze(-2), seen < positions.shape[-2]
 
 
-def _seen_indices(neighbours: torch.Tensor) -> torch.Tensor:
-    """Neighbour lists [*B, K, D] -> [*B, K, D + 1]: each agent filed among its neighbours,
-    ascending (padding ``K`` last)."""
+def _filed(neighbours: torch.Tensor):
+    """Neighbour lists [*B, K, D] -> the sort of [neighbours, self] [*B, K, D + 1]: its
+    ``values`` are each agent filed among its neighbours, ascending (padding ``K`` last),
+    its ``indices`` where each list entry (the agent itself last) went."""
     k = neighbours.shape[-2]
     own = torch.arange(k, device=neighbours.device).expand(*neighbours.shape[:-1]).unsqueeze(-1)
-    return torch.cat([neighbours, own], dim=-1).sort(-1).values
+    return torch.cat([neighbours, own], dim=-1).sort(-1)
+
+
+def _seen_indices(neighbours: torch.Tensor) -> torch.Tensor:
+    """Neighbour lists [*B, K, D] -> [*B, K, D + 1]: each agent filed among its neighbours."""
+    return _filed(neighbours).values
 
 
 def _gather_seen(values: torch.Tensor, seen: torch.Tensor) -> torch.Tensor:
@@ -60,8 +66,6 @@ def seen_values(values: torch.Tensor, graph: torch.Tensor) -> torch.Tensor:
     return _gather_seen(values, _seen_indices(graph))
 
 
-
-
 def delivered_links(channel, graph: torch.Tensor) -> torch.Tensor | None:
     """One round of messages between neighbours through ``channel`` (a
     :class:`~swarm_rl.modules.channel.MessageChannel`), in :func:`local_view`'s order: [*B,
@@ -72,6 +76,5 @@ def delivered_links(channel, graph: torch.Tensor) -> torch.Tensor | None:
     links = channel.delivered(graph, None, neighbours=graph)  # [*B, K, D] per listed neighbour
     if links is None:
         return None
-    own = torch.arange(graph.shape[-2], device=graph.device).expand(*graph.shape[:-1]).unsqueeze(-1)
-    order = torch.cat([graph, own], dim=-1).sort(-1).indices  # where _seen_indices files each entry
+    order = _filed(graph).indices  # where _seen_indices files each entry
     return torch.cat([links, links.new_ones(*links.shape[:-1], 1)], dim=-1).gather(-1, order)

@@ -121,12 +121,13 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
             batches = [c.batch(iteration) for c in collections]
         batch = batches[0]
         t1 = time.perf_counter()
-        segments = to_segments(batch, length)  # [E, T / l, l]
         if buffers:
             for b, data in zip(buffers, batches, strict=True):
-                b.extend(to_segments(data, length).reshape(-1, length))
-            updates = [[b.sample() for b in buffers] for _ in range(cfg.buffer.updates or segments.shape[1])]
+                b.extend(to_segments(data, length).reshape(-1, length))  # [E T / l, l]
+            per_batch = cfg.buffer.updates or cfg.collector.steps_per_batch // length
+            updates = [[b.sample() for b in buffers] for _ in range(per_batch)]
         else:
+            segments = to_segments(batch, length)  # [E, T / l, l]
             updates = [[segments[:, u]] for u in range(segments.shape[1])]
         losses, agreements = [], []
         for group in updates:  # a segment batch of each env: the loss averaged over them
