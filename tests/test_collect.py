@@ -179,24 +179,20 @@ def test_a_prefetched_batch_is_the_worker_batch_of_the_weights_sent_before_the_u
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("collection", "kept", "other"), [
-    ("collector.workers=2", lambda state: state["workers"] == 2, "collector.workers=1"),
-    ("collector.prefetch=true", lambda state: state["collector_policy"] is not None, "collector.prefetch=false"),
-], ids=["two-workers", "prefetch"])
-def test_a_killed_worker_run_resumes_exactly_and_only_with_its_collection(tmp_path, train_until_killed,
-                                                                          collection, kept, other):
-    args = [*TINY, collection, "train.iterations=8", "logger.checkpoint_interval=1"]
+def test_a_killed_two_worker_run_resumes_exactly_and_only_with_two_workers(tmp_path, train_until_killed):
+    """The prefetching counterpart, with a further swarm size collected beside, is in test_mix.py."""
+    args = [*TINY, "collector.workers=2", "train.iterations=8", "logger.checkpoint_interval=1"]
     straight = train(load_config([*args, f"logger.out_dir={tmp_path / 'straight'}"]), progress=False)
     killed = tmp_path / "killed"
     stopped_at = train_until_killed([*args, f"logger.out_dir={killed}"], killed, iterations=8)
-    assert kept(ckpt.load(killed / "checkpoint.pt"))
+    assert ckpt.load(killed / "checkpoint.pt")["workers"] == 2
     resumed = train(load_config([*args, f"logger.out_dir={killed}"]), resume=True, progress=False)
     assert len(resumed["history"]) == 8 - stopped_at
     for x, y in zip(straight["net"].state_dict().values(), resumed["net"].state_dict().values(), strict=True):
         assert torch.equal(x, y)
-    with pytest.raises(ValueError, match=other.split("=")[0]):
-        train(load_config([*TINY, other, "train.iterations=9", f"logger.out_dir={killed}"]), resume=True,
-              progress=False)
+    with pytest.raises(ValueError, match="collector.workers"):
+        train(load_config([*TINY, "collector.workers=1", "train.iterations=9", f"logger.out_dir={killed}"]),
+              resume=True, progress=False)
 
 
 def test_collection_calls_out_of_order_and_impossible_prefetches_are_clear_errors():

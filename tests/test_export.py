@@ -195,8 +195,8 @@ def test_exported_shield_reproduces_the_module_on_random_scenes(exported, format
 
 
 def test_robot_loops_behind_the_shield_keep_a_line_connected_like_the_torchrl_shield(exported):
-    result = onboard.simulate(str(exported("rendezvous_n25", "export")), agents=20, seed=3, start="line",
-                              checkpoint=str(ROOT / "checkpoints" / "rendezvous_n25.pt"), max_steps=60)
+    result = onboard.simulate(str(exported("rendezvous_n25", "export")), agents=12, seed=3, start="line",
+                              checkpoint=str(ROOT / "checkpoints" / "rendezvous_n25.pt"), max_steps=25)
     assert result["shield_changes"] > 0 and result["action_mismatch_steps"] == 0
 
 

@@ -33,28 +33,39 @@ def test_a_mixed_entry_is_the_runs_config_with_its_env_fields():
 
 
 @pytest.mark.parametrize("prefetch", ["collector.prefetch=false", "collector.prefetch=true"])
-def test_every_update_learns_from_both_sizes_and_the_checkpoint_keeps_each_buffer(tmp_path, prefetch):
+def test_each_batch_fills_a_buffer_of_the_mixed_size_that_the_checkpoint_keeps(tmp_path, prefetch):
     cfg = load_config([*TINY, MIX, prefetch, "train.iterations=2", f"logger.out_dir={tmp_path}"])
-    result = train(cfg, progress=False)
-    assert len(result["history"]) == 2
-    state = ckpt.load(tmp_path / "checkpoint.pt")
-    (mixed,) = state["mix"]
+    assert len(train(cfg, progress=False)["history"]) == 2
+    (mixed,) = ckpt.load(tmp_path / "checkpoint.pt")["mix"]
     buffer = PackedReplayBuffer(capacity=40, batch_size=4, num_agents=6, num_bins=9)
     buffer.load_state_dict(mixed["buffer"])
     assert len(buffer) == 2 * 2 * (12 // 3)  # 2 batches of 2 swarms of 4 segments
     assert buffer.sample()["agents", "observation"].shape[:3] == (4, 3, 6)  # [N, l, K] of the mixed size
-    plain = train(load_config([*TINY, prefetch, "train.iterations=2", f"logger.out_dir={tmp_path / 'plain'}"]),
-                  progress=False)
-    assert any(not torch.equal(a, b) for a, b in zip(_weights(result["net"]), _weights(plain["net"]), strict=True))
+
+
+def test_the_updates_learn_from_the_mixed_size(tmp_path):
+    """The update code is the same with and without prefetching; the buffers differ (above)."""
+    args = [*TINY, "collector.prefetch=false", "train.iterations=2"]
+    mixed = train(load_config([*args, MIX, f"logger.out_dir={tmp_path / 'mixed'}"]), progress=False)
+    plain = train(load_config([*args, f"logger.out_dir={tmp_path / 'plain'}"]), progress=False)
+    assert any(not torch.equal(a, b) for a, b in zip(_weights(mixed["net"]), _weights(plain["net"]), strict=True))
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("prefetch", ["collector.prefetch=false", "collector.prefetch=true"])
-def test_a_killed_mixed_run_resumes_exactly(tmp_path, train_until_killed, prefetch):
+def test_a_killed_mixed_run_resumes_exactly_and_only_with_its_collection(tmp_path, train_until_killed, prefetch):
+    """With prefetching, every collection has a batch in flight at each checkpoint: the resumed
+    run collects those again, from the weights the checkpoint says were sent."""
     args = [*TINY, MIX, prefetch, "train.iterations=8", "logger.checkpoint_interval=1"]
     straight = train(load_config([*args, f"logger.out_dir={tmp_path / 'straight'}"]), progress=False)["net"]
     killed = tmp_path / "killed"
     stopped_at = train_until_killed([*args, f"logger.out_dir={killed}"], killed, iterations=8)
+    prefetching = prefetch.endswith("true")
+    assert (ckpt.load(killed / "checkpoint.pt")["collector_policy"] is not None) == prefetching
+    if prefetching:
+        with pytest.raises(ValueError, match="collector.prefetch"):
+            train(load_config([*TINY, MIX, "collector.prefetch=false", "train.iterations=9",
+                               f"logger.out_dir={killed}"]), resume=True, progress=False)
     resumed = train(load_config([*args, f"logger.out_dir={killed}"]), resume=True, progress=False)
     assert len(resumed["history"]) == 8 - stopped_at
     for a, b in zip(_weights(straight), _weights(resumed["net"]), strict=True):

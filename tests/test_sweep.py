@@ -11,7 +11,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 import pytest
@@ -238,39 +237,31 @@ def ray_cluster():
 
 
 @pytest.mark.slow
-def test_ray_sweep_from_the_command_line_gives_the_local_policies(ray_cluster, local_sweep, tmp_path):
-    out = tmp_path / "out"
-    config = _tiny_sweep(tmp_path, axes="{seed: [1], comm_size: [3]}")  # one of the local sweep's runs
-    subprocess.run([sys.executable, "-m", "swarm_rl.cli", "sweep", str(config), "--out", str(out),
-                    "--backend", "ray", "--address", ray_cluster], check=True, capture_output=True,
-                   timeout=HANG_S)
-    assert [(r["run"], r["status"]) for r in _summary(out)] == [("n3_seed1", "done")]
-    local = local_sweep["out"] / "n3_seed1" / "policy.pt"
-    _assert_same_weights(_weights(out / "n3_seed1" / "policy.pt"), _weights(local))
-
-
-@pytest.mark.slow
-def test_a_killed_ray_worker_is_retried_and_resumes(ray_cluster, tmp_path):
+def test_a_ray_sweep_from_the_command_line_retries_a_killed_worker_and_trains_as_swarm_rl_train(ray_cluster,
+                                                                                                 tmp_path):
     iterations = 30
+    out = tmp_path / "out"
     config = _tiny_sweep(tmp_path, "logger.checkpoint_interval=1", f"train.iterations={iterations}",
                          axes="{seed: [2], comm_size: [3]}")
-    (run,) = expand(load_sweep(config), tmp_path / "out")
-    result = {}
-    driver = threading.Thread(target=lambda: result.update(run_sweep([run], tmp_path / "out", backend="ray",
-                                                                     log=lambda *_: None)))
-    driver.start()
-    deadline = time.time() + HANG_S
-    while time.time() < deadline:
+    (run,) = expand(load_sweep(config), out)
+    driver = subprocess.Popen([sys.executable, "-m", "swarm_rl.cli", "sweep", str(config), "--out", str(out),
+                               "--backend", "ray", "--address", ray_cluster],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + HANG_S
         checkpoint = run.out_dir / "checkpoint.pt"
-        if checkpoint.exists() and ckpt.load(checkpoint)["iteration"] >= 3:
-            break
-        time.sleep(0.2)
-    else:
-        pytest.fail(f"the ray run wrote no checkpoint of iteration 3 within {HANG_S} s")
-    os.kill(json.loads((run.out_dir / "run.json").read_text())["pid"], signal.SIGKILL)
-    driver.join(timeout=HANG_S)
-    done = result["results"]["n3_seed2"]
-    assert done["attempt"] == 2 and 3 <= done["resumed_from"] < iterations, "the run was not killed mid-way"
+        while not (checkpoint.exists() and ckpt.load(checkpoint)["iteration"] >= 3):
+            if time.time() > deadline or driver.poll() is not None:
+                pytest.fail(f"the ray run wrote no checkpoint of iteration 3 ({driver.poll()=})")
+            time.sleep(0.2)
+        os.kill(json.loads((run.out_dir / "run.json").read_text())["pid"], signal.SIGKILL)
+        _, err = driver.communicate(timeout=HANG_S)
+    finally:
+        driver.kill()
+    assert driver.returncode == 0, err
+    (row,) = _summary(out)
+    assert (row["run"], row["status"], row["attempt"]) == ("n3_seed2", "done", "2")
+    assert 3 <= int(row["resumed_from"]) < iterations, "the run was not killed mid-way"
     straight = tmp_path / "straight"
     train(load_config([*run.overrides[:-1], f"logger.out_dir={straight}"]), progress=False)
     _assert_same_weights(_weights(run.out_dir / "policy.pt"), _weights(straight / "policy.pt"))
