@@ -14,6 +14,8 @@ SHIELD_CHANGED = (AGENTS, "shield_changed")  # [*B, K] bool: the connectivity sh
 GUARD_CHANGED = (AGENTS, "guard_changed")  # [*B, K] bool: the guard replaced the action
 WRAPPER_CHANGES = {"shield": SHIELD_CHANGED, "guard": GUARD_CHANGED}  # wrapper -> its flag
 EXPERT_ACTION = (AGENTS, "expert_action")  # [*B, K] the centralized expert's label
+# [*B, K, P] bool: the actions that keep every visibility link (emitted with shield_labels)
+ALLOWED_ACTIONS = (AGENTS, "allowed_actions")
 EXPERT_TARGET = (AGENTS, "expert_target")  # [*B, K] int64 target of each agent in the expert's assignment
 ADJACENCY = (AGENTS, "adjacency")  # [*B, K, K] bool, i sees j
 NEIGHBOUR_BINS = (AGENTS, "neighbour_bins")  # [*B, K, K] bin of j in i's view, P = none

@@ -282,7 +282,7 @@ def test_one_agents_filter_equals_the_swarms_exactly(sparse):
     assert torch.equal(one, allowed)
 
 
-def test_shielded_labels_are_the_experts_filtered_on_both_layouts():
+def test_shielded_labels_are_the_experts_filtered_and_come_with_the_allowed_actions_on_both_layouts():
     envs = [RendezvousEnv(num_agents=40, batch_size=[3], seed=6, start="line", neighbours=layout, **flags)
             for layout in ("dense", "sparse") for flags in ({}, {"shield_labels": True})]
     tds = [env.reset() for env in envs]
@@ -298,6 +298,9 @@ def test_shielded_labels_are_the_experts_filtered_on_both_layouts():
                                        envs[0].action_centres, d_lim=envs[0].d_lim, **envs[0].gains.as_dict())
         assert torch.equal(shielded, nearest_allowed(plain, allowed, envs[0].action_centres))
         assert torch.equal(tds[2].get(keys.EXPERT_ACTION), plain) and torch.equal(tds[3].get(keys.EXPERT_ACTION), shielded)
+        assert torch.equal(tds[1].get(keys.ALLOWED_ACTIONS), allowed)  # what the link-keeping loss reads
+        assert torch.equal(tds[3].get(keys.ALLOWED_ACTIONS), allowed)
+        assert keys.ALLOWED_ACTIONS not in tds[0].keys(True) and keys.ALLOWED_ACTIONS not in tds[2].keys(True)
         replaced += int((plain != shielded).sum())
     assert replaced > 0
 

@@ -1,7 +1,8 @@
 """What a :class:`~swarm_rl.envs.SwarmEnv` emits about a batch of states: the agents'
 observations (the task's features and the further blocks of ``observe``) and graph, the
 reward, the goal's bookkeeping (``goal_hold``), the physics state, and the expert's labels
-(filtered by the connectivity shield with ``shield_labels``)."""
+(filtered by the connectivity shield with ``shield_labels``, which also emits the actions
+the shield allows: ``("agents", "allowed_actions")``)."""
 
 from __future__ import annotations
 
@@ -53,7 +54,10 @@ class Emission:
             for key, value in self._expert_entries(state, failed, previous, graph).items():
                 out.set(key, value)
             if self.shield_labels:
-                out.set(keys.EXPERT_ACTION, self._shielded(out.get(keys.EXPERT_ACTION), state, graph))
+                allowed = link_keeping_actions(state["positions"], state["velocities"], graph, self.action_centres,
+                                               d_lim=self.d_lim, **self.gains.as_dict())
+                out.set(keys.ALLOWED_ACTIONS, allowed)
+                out.set(keys.EXPERT_ACTION, nearest_allowed(out.get(keys.EXPERT_ACTION), allowed, self.action_centres))
         return out
 
     def _blocks(self, state: TensorDict, graph: torch.Tensor, bins: torch.Tensor) -> list[torch.Tensor]:
@@ -64,9 +68,3 @@ class Emission:
             "previous_action": lambda: blocks.previous_action(state["previous_action"], self.num_bins),
         }
         return [made[name]() for name in self.observe]
-
-    def _shielded(self, action: torch.Tensor, state: TensorDict, graph: torch.Tensor) -> torch.Tensor:
-        """The labels [n, K] with every action that could break a visibility link replaced."""
-        allowed = link_keeping_actions(state["positions"], state["velocities"], graph, self.action_centres,
-                                       d_lim=self.d_lim, **self.gains.as_dict())
-        return nearest_allowed(action, allowed, self.action_centres)

@@ -22,6 +22,8 @@ def make_specs(env) -> None:
         agents["neighbour_bins"] = Categorical(p + 1, shape=(k, k), dtype=torch.int64)
     if env.expert_labels:
         agents["expert_action"] = Categorical(p, shape=(k,), dtype=torch.int64)
+        if env.shield_labels:
+            agents["allowed_actions"] = Binary(n=p, shape=(k, p), dtype=torch.bool)
     state = env._state_specs()
     if "previous_action" in env.observe:
         state["previous_action"] = Categorical(p, shape=(k,), dtype=torch.int64)

@@ -39,7 +39,7 @@ from swarm_rl.envs import SwarmEnv
 from swarm_rl.tasks import make_env, option_names
 from swarm_rl.interop.spaces import agent_space, numpy_dtype, per_agent
 
-LABELS = (keys.EXPERT_ACTION,)  # per-agent entries that go to infos, not to the observation
+LABELS = (keys.EXPERT_ACTION, keys.ALLOWED_ACTIONS)  # per-agent entries that go to infos, not to the observation
 NOT_OPTIONS = {"num_agents", "batch_size", "seed"}  # set by parallel_env and reset(seed=...)
 RENDER_MODES = (None, "rgb_array")
 

@@ -66,6 +66,10 @@ def _check(cfg: DictConfig) -> None:
     need(cfg.loss.segment_length >= 1, "loss.segment_length", "must be >= 1")
     need(math.isfinite(cfg.loss.hold_weight) and cfg.loss.hold_weight > 0, "loss.hold_weight",
          "must be a finite number > 0")
+    need(math.isfinite(cfg.loss.keep_links) and cfg.loss.keep_links >= 0, "loss.keep_links",
+         "must be a finite number >= 0")
+    need(not cfg.loss.keep_links or cfg.env.shield_labels, "loss.keep_links",
+         "> 0 needs env.shield_labels=true (the env then emits the actions that keep every link)")
     need(cfg.collector.steps_per_batch % cfg.loss.segment_length == 0, "collector.steps_per_batch",
          f"must be a multiple of loss.segment_length ({cfg.loss.segment_length})")
     need(0.0 <= cfg.collector.beta <= 1.0, "collector.beta", "must lie in [0, 1]")

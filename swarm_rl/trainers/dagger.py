@@ -68,7 +68,8 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
     collections = [run.collection(policy, inflow_shape=net.inflow_shape, prefetch=prefetch),
                    *(run.collection(policy, inflow_shape=net.inflow_shape, prefetch=prefetch, mixed=m) for m in mixed)]
     collection = collections[0]
-    loss_fn = ImitationLoss(net, hold_weight=cfg.loss.hold_weight)
+    loss_fn = ImitationLoss(net, hold_weight=cfg.loss.hold_weight, keep_links=cfg.loss.keep_links)
+    select = (*SEGMENT_KEYS, keys.ALLOWED_ACTIONS) if cfg.loss.keep_links else SEGMENT_KEYS
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.train.lr)
     scheduler = None
     if cfg.train.lr_schedule == "cosine":
@@ -123,13 +124,13 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
         t1 = time.perf_counter()
         if buffers:
             for b, data in zip(buffers, batches, strict=True):
-                b.extend(to_segments(data, length).reshape(-1, length))  # [E T / l, l]
+                b.extend(to_segments(data, length, select).reshape(-1, length))  # [E T / l, l]
             per_batch = cfg.buffer.updates or cfg.collector.steps_per_batch // length
             updates = [[b.sample() for b in buffers] for _ in range(per_batch)]
         else:
-            segments = to_segments(batch, length)  # [E, T / l, l]
+            segments = to_segments(batch, length, select)  # [E, T / l, l]
             updates = [[segments[:, u]] for u in range(segments.shape[1])]
-        losses, agreements = [], []
+        losses, agreements, unsafe = [], [], []
         for group in updates:  # a segment batch of each env: the loss averaged over them
             outs = [loss_fn(segment) for segment in group]
             loss = sum(out["loss_imitation"] for out in outs) / len(outs)
@@ -139,6 +140,8 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
             optimizer.step()
             losses.append(loss.item())
             agreements.append(sum(out["agreement"].item() for out in outs) / len(outs))
+            if "unsafe" in outs[0].keys():
+                unsafe.append(sum(out["unsafe"].item() for out in outs) / len(outs))
         executed = (batch[keys.ACTION] == batch[keys.EXPERT_ACTION]).float().mean().item()
         metrics = {
             "train/loss": sum(losses) / len(losses),
@@ -149,6 +152,8 @@ def train(cfg: DictConfig, *, resume: bool = False, progress: bool = True) -> di
             "time/collect_s": t1 - t0,
             "time/update_s": time.perf_counter() - t1,
         }
+        if unsafe:  # the learner's most likely action would break a link (loss.keep_links)
+            metrics["train/unsafe"] = sum(unsafe) / len(unsafe)
         mixture.beta *= cfg.collector.beta_decay
         if scheduler is not None:
             metrics["train/lr"] = scheduler.get_last_lr()[0]

@@ -95,6 +95,9 @@ class LossSection:
     # weight of the cross-entropy terms whose expert label is "hold" (action 0), the others'
     # being 1; below 1 a policy unsure whether to hold or move moves (objectives/imitation.py)
     hold_weight: float = 1.0
+    # weight of the link-keeping term, -log of the probability the policy gives the actions
+    # that keep every visibility link (needs env.shield_labels); 0: the cross-entropy alone
+    keep_links: float = 0.0
 
 
 @dataclass

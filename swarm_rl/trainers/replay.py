@@ -27,6 +27,7 @@ from swarm_rl import keys
 STEPS = "steps"  # [N, l] per-step entries
 INFLOW = "inflow"  # [N, K, *inflow_shape] float16, the first step's message inflow
 STEP_KEYS = (keys.OBSERVATION, keys.NEIGHBOUR_BINS, keys.IS_INIT, keys.EXPERT_ACTION)
+OPTIONAL_KEYS = (keys.ALLOWED_ACTIONS,)  # kept (as they are: bool) when the segments hold them
 
 
 def integer_dtype(high: int) -> torch.dtype:
@@ -54,8 +55,12 @@ class SegmentPacker:
         }
 
     def pack(self, segments: TensorDictBase) -> TensorDict:
-        """``[N, l]`` segments (``STEP_KEYS`` and ``keys.MESSAGE``) -> ``[N]`` packed."""
-        steps = segments.select(*STEP_KEYS).clone(False)
+        """``[N, l]`` segments (``STEP_KEYS``, those of ``OPTIONAL_KEYS`` they hold, and
+        ``keys.MESSAGE``) -> ``[N]`` packed."""
+        steps = segments.select(*STEP_KEYS, *OPTIONAL_KEYS, strict=False).clone(False)
+        missing = [key for key in STEP_KEYS if key not in steps.keys(True)]
+        if missing:
+            raise KeyError(f"replay buffer: the segments lack {missing}")
         for key, dtype in self.narrow.items():
             value = steps.get(key)
             packed = value.to(dtype)
@@ -79,6 +84,9 @@ class SegmentPacker:
             keys.EXPERT_ACTION: steps.get(keys.EXPERT_ACTION).to(torch.int64),
             keys.IS_INIT: steps.get(keys.IS_INIT),
         }, batch_size=steps.shape)
+        for key in OPTIONAL_KEYS:
+            if key in steps.keys(True):
+                out.set(key, steps.get(key))
         inflow = packed.get(INFLOW).to(torch.float32)
         out.set(keys.MESSAGE, inflow.unsqueeze(1).expand(inflow.shape[0], length, *inflow.shape[1:]))
         return out
