@@ -164,6 +164,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _tasks(args) -> None:
+    from swarm_rl.experts.policies import HOLD
     from swarm_rl.tasks import get_task, task_names
 
     for name in task_names():
@@ -172,7 +173,7 @@ def _tasks(args) -> None:
             continue
         task = get_task(name)
         sizes = ",".join(map(str, task.agents))
-        print(f"{name}\t{task.time_name}\tpolicies {','.join(task.policies)}\tK {sizes}\t{task.summary}")
+        print(f"{name}\t{task.time_name}\tpolicies {','.join([*task.policies, HOLD])}\tK {sizes}\t{task.summary}")
 
 
 def _train(args) -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -322,16 +324,21 @@ def test_guarded_names_resolve_and_bad_ones_are_refused():
         resolve_policy("shield:guard:x.pt", navigation)  # refused before the file is looked for
 
 
-def test_the_guard_through_evaluate_unsticks_a_policy_that_always_holds():
-    def factory(name, env):
-        hold = Constant(hold_action(env.action_centres))
-        return resolve_policy(name, env, named={"hold": lambda env, channel: hold})
+def test_every_task_has_the_hold_policy_and_it_holds_everywhere():
+    from swarm_rl.tasks import task_names
 
-    rows = evaluate(task="rendezvous", policies=["hold", "guard:hold"], agents=[12], trials=6, seed=5,
-                    make_policy=factory, progress=False)
+    for task in task_names():
+        env = make_env(task, num_agents=4, batch_size=[2], seed=1)
+        td = resolve_policy("hold", env)(env.reset())
+        assert torch.equal(td.get(keys.ACTION), torch.full((2, 4), hold_action(env.action_centres)))
+
+
+def test_the_guard_through_evaluate_unsticks_the_hold_policy():
+    rows = evaluate(task="rendezvous", policies=["hold", "guard:hold"], agents=[12], trials=6, seed=5, progress=False)
     plain, guarded = rows
     assert [plain["policy"], guarded["policy"]] == ["hold", "guard:hold"]
     assert plain["convergence_rate"] == 0.0 and guarded["convergence_rate"] == 100.0
+    assert guarded["guard_pct"] > 0 and math.isnan(plain["guard_pct"])
 
 
 @pytest.mark.slow

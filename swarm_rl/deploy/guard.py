@@ -40,15 +40,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from swarm_rl import keys
 from swarm_rl.core.geometry import safe_norm, squared_norm
-from swarm_rl.experts.policies import present_entries
-
-
-def hold_action(centres: torch.Tensor) -> int:
-    """Index of "hold", the action centre at the origin; a ValueError unless there is one."""
-    hold = (safe_norm(centres) == 0).nonzero().flatten()
-    if hold.numel() != 1:
-        raise ValueError(f"a guard needs exactly one 'hold' action (a zero action centre), found {hold.numel()}")
-    return int(hold)
+from swarm_rl.experts.policies import hold_action, present_entries
 
 
 def holds(action: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:

@@ -30,7 +30,7 @@ GUARD_PREFIX = "guard:"
 
 
 def resolve_policy(name: str, env, *, channel=None, named=None):
-    """``centralized``/``circumcenter``/``averaging`` or a path to a ``.pt`` checkpoint
+    """A task's law (``centralized``, ``circumcenter``, ..., ``hold``) or a path to a ``.pt`` checkpoint
     (whose messages go through ``channel``; the laws send none). ``shield:NAME`` is policy
     ``NAME`` behind the connectivity shield (:mod:`swarm_rl.deploy.shield`), which
     replaces every action that could break a visibility link; ``guard:NAME`` behind the

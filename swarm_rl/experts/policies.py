@@ -9,12 +9,35 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from swarm_rl import keys
+from swarm_rl.core.geometry import safe_norm
 
 
 def present_entries(tensordict: TensorDictBase, optional_keys: Mapping[str, tuple]) -> dict:
     """``{argument: tensordict[key]}`` of the optional keys the tensordict holds."""
     found = {arg: tensordict.get(key, None) for arg, key in optional_keys.items()}
     return {arg: value for arg, value in found.items() if value is not None}
+
+
+def hold_action(centres: torch.Tensor) -> int:
+    """Index of "hold", the action centre at the origin; a ValueError unless there is one."""
+    hold = (safe_norm(centres) == 0).nonzero().flatten()
+    if hold.numel() != 1:
+        raise ValueError(f"a guard and the hold policy need exactly one 'hold' action (a zero action centre), "
+                         f"found {hold.numel()}")
+    return int(hold)
+
+
+HOLD = "hold"  # the do-nothing policy every task has (resolve_policy: guard:hold, shield:hold)
+
+
+def _hold_everywhere(positions: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
+    return torch.full(positions.shape[:-1], hold_action(centres), dtype=torch.int64, device=positions.device)
+
+
+def hold_policy(centres: torch.Tensor) -> "LawPolicy":
+    """Every agent holds, always: the control that shows what a wrapper does on its own
+    (``guard:hold`` is the guard driving a policy that never moves)."""
+    return LawPolicy(_hold_everywhere, [keys.POSITIONS], centres=centres, name=HOLD)
 
 
 class LawPolicy(TensorDictModuleBase):

@@ -17,7 +17,7 @@ from importlib.metadata import entry_points
 from swarm_rl import keys
 from swarm_rl.envs import SwarmEnv
 from swarm_rl.deploy.guard import Guard
-from swarm_rl.experts.policies import LawPolicy
+from swarm_rl.experts.policies import HOLD, LawPolicy, hold_policy
 from swarm_rl.tasks.base import LawSpec, Task
 
 ENTRY_POINT_GROUP = "swarm_rl.tasks"
@@ -93,10 +93,13 @@ def option_names(task: str) -> set[str]:
 def make_policy(name: str, env) -> LawPolicy:
     """The named control law of ``env``'s task (``env.task``), acting with its action
     centres; the laws read the graph where the env emits it (``env.graph_key``: the neighbour
-    lists instead of the adjacency on the sparse layout)."""
+    lists instead of the adjacency on the sparse layout). Every task also has ``hold``
+    (:func:`~swarm_rl.experts.policies.hold_policy`), the control for its wrappers."""
     available = get_task(env.task).policies
+    if name == HOLD:
+        return hold_policy(env.action_centres)
     if name not in available:
-        raise ValueError(f"unknown policy {name!r} for task {env.task!r}; available: {', '.join(available)}")
+        raise ValueError(f"unknown policy {name!r} for task {env.task!r}; available: {', '.join([*available, HOLD])}")
     spec = available[name]
     return LawPolicy(spec.bind(env.geometry, env.gains), _graph_keys(spec, env), centres=env.action_centres,
                      name=name, optional_keys=spec.optional_keys)
