@@ -26,8 +26,9 @@ TINY = [*SIZES, "stage=finetune", "ppo.critic_hidden=[16]", "ppo.minibatch_size=
 @pytest.fixture(scope="module")
 def imitation_policy(tmp_path_factory):
     out = tmp_path_factory.mktemp("imitation")
-    dagger.train(load_config([*SIZES, "train.iterations=2", "eval.baselines=[centralized]",
-                              f"logger.out_dir={out}"]), progress=False)
+    dagger.train(load_config([*SIZES, "train.iterations=2", "eval.baselines=[centralized]", "collector.prefetch=false",
+                              "env.params={horizon: 40}",
+                              "curriculum=[]", f"logger.out_dir={out}"]), progress=False)
     return out / "policy.pt"
 
 
