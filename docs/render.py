@@ -38,7 +38,9 @@ Tables (``results`` markers):
 
 Figures (``figure`` markers): ``format=TEMPLATE`` (default ``{value}``) of the one row
 selected; with several rows, ``join=TEXT`` formats each and joins them, or
-``pick=max:FIELD`` / ``pick=min:FIELD`` takes the row with the largest / smallest FIELD.
+``pick=max:FIELD`` / ``pick=min:FIELD`` takes the row with the largest / smallest FIELD;
+``count=FIELD>=NUMBER`` (or ``<=``, ``>``, ``<``) counts the rows that hold it
+(``format="{count} of {total}"``; a NaN holds nothing).
 
 A TEMPLATE is a Python format string over the row's fields (``{mean_time:.1f}``); a
 missing value (NaN or an empty cell) renders as ``-``.
@@ -61,7 +63,8 @@ CELL = "{convergence_rate:.0f} / {mean_time:.1f}"
 RESULTS = re.compile(r"<!-- results: (?P<spec>.*?) -->\n(?P<body>.*?)<!-- /results -->", re.S)
 FIGURE = re.compile(r"<!-- figure: (?P<spec>.*?) -->(?P<body>[^<]*)<!-- /figure -->", re.S)
 MARKER = re.compile(r"<!-- /?(results|figure)\b")
-LAYOUT = {"key", "cols", "rows", "cell", "labels", "headers", "corner", "columns", "format", "join", "pick"}
+LAYOUT = {"key", "cols", "rows", "cell", "labels", "headers", "corner", "columns", "format", "join", "pick", "count"}
+COMPARISONS = {">=": float.__ge__, "<=": float.__le__, ">": float.__gt__, "<": float.__lt__}
 
 
 class RenderError(Exception):
@@ -235,6 +238,9 @@ def table(rows: list[dict], opts: dict[str, str], filters: dict[str, str]) -> st
 
 def figure(rows: list[dict], opts: dict[str, str]) -> str:
     template = opts.get("format", "{value}")
+    if "count" in opts:  # count=FIELD>=NUMBER: how many of the rows hold it ({count} of {total})
+        rows = [_count(rows, opts["count"])]
+        template = opts.get("format", "{count}")
     if "pick" in opts:
         how, _, field = opts["pick"].partition(":")
         if how not in ("min", "max") or not field:
@@ -246,6 +252,23 @@ def figure(rows: list[dict], opts: dict[str, str]) -> str:
     if len(rows) > 1 and "join" not in opts:
         raise RenderError(f"{len(rows)} rows match a figure; narrow the selection, or give join= or pick=")
     return opts.get("join", "").join(fill(template, r) for r in rows)
+
+
+def _count(rows: list[dict], condition: str) -> dict:
+    for op in sorted(COMPARISONS, key=len, reverse=True):
+        field, sep, number = condition.partition(op)
+        if sep:
+            break
+    else:
+        raise RenderError(f"count={condition}: give count=FIELD>=NUMBER (or <=, >, <)")
+    try:
+        bound = float(number)
+    except ValueError:
+        raise RenderError(f"count={condition}: {number!r} is not a number") from None
+    if rows and field not in rows[0]:
+        raise RenderError(f"count: no field {field!r} (fields: {', '.join(rows[0])})")
+    held = sum(1 for r in rows if isinstance(r[field], (int, float)) and COMPARISONS[op](float(r[field]), bound))
+    return {"count": held, "total": len(rows)}
 
 
 def render_block(kind: str, spec: str, root: Path) -> str:

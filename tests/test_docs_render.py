@@ -50,6 +50,13 @@ def test_a_planted_wrong_figure_fails_the_check(tmp_path):
     assert "-->100%<!--" in doc.read_text() and "97%" not in doc.read_text()
 
 
+def test_a_count_is_the_number_of_rows_that_hold_the_condition():
+    rows = [{"cr": 100.0}, {"cr": 95.0}, {"cr": 90.0}, {"cr": float("nan")}]
+    assert render.figure(rows, {"count": "cr>=95", "format": "{count} of {total}"}) == "2 of 4"
+    assert render.figure(rows, {"count": "cr<95"}) == "1"
+    assert render.figure(rows, {"count": "cr>100"}) == "0"
+
+
 def test_a_changed_table_cell_fails_the_check():
     text = (ROOT / "README.md").read_text()
     m = render.RESULTS.search(text)
@@ -69,6 +76,10 @@ def test_a_changed_table_cell_fails_the_check():
     ("<!-- figure: docs/results/learned_rendezvous/results.csv policy=centralized -->1<!-- /figure -->",
      "4 rows match"),
     ('<!-- figure: docs/results/learned_rendezvous/results.csv format="{x -->1<!-- /figure -->', "bad marker"),
+    ('<!-- figure: docs/results/learned_rendezvous/results.csv count="convergence_rate~95" -->1<!-- /figure -->',
+     "give count=FIELD>=NUMBER"),
+    ('<!-- figure: docs/results/learned_rendezvous/results.csv count="speed>=1" -->1<!-- /figure -->',
+     "no field 'speed'"),
     ("<!-- results: docs/results/learned_rendezvous/results.csv -->\n| a |\n", "without its other half"),
 ])
 def test_a_bad_marker_is_a_one_line_error_naming_file_and_line(tmp_path, marker, message):
