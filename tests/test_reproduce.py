@@ -93,10 +93,11 @@ def test_claims_table_has_a_computed_verdict_per_claim(quick_run):
     assert all(f"**{c['verdict']}**" in report for c in claims)
 
 
-def test_controller_section_runs_the_deployed_policies_and_states_each_target(quick_run):
+def test_controller_section_runs_each_policy_alone_and_wrapped_and_states_each_target(quick_run):
     data = _section(quick_run, "controller")
     assert data["policies"]["deployed_n25"].startswith("shield:guard:")
     assert data["policies"]["deployed_pa_n25_k20"].startswith("guard:")
+    assert data["policies"]["learned_n25"].endswith(".pt") and data["policies"]["guard_hold"] == "guard:hold"
     assert set(data["starts"]) == set(controller.QUICK_STARTS)
     _check_rows(data["assignment"], controller.PA_POLICIES, controller.PA_TRIALS[1])
     report = (quick_run / "report.md").read_text()
@@ -108,15 +109,22 @@ def _row(policy, k, cr=100.0, mean=10.0, **extra):
     return {"policy": policy, "num_agents": k, "convergence_rate": cr, "mean_time": mean, "trials": 20, **extra}
 
 
-def _controller_data(*, ring_cr=100.0, ring_time=11.0, hold=100.0, p95=14.0, pa50_time=14.0):
-    starts = {"disc": [_row("centralized", 50), _row("deployed_n25", 50, mean=10.5)],
-              "ring": [_row("centralized", 50), _row("deployed_n25", 50, cr=ring_cr, mean=ring_time)]}
+def _controller_data(*, ring_cr=100.0, ring_time=11.0, hold=100.0, p95=14.0, pa50_time=14.0, hold_pa=20.0):
+    """Rows where every target holds for every controller but those the arguments change (for
+    ``deployed_n25`` and ``deployed_pa_n25``)."""
+    rv, deployed = controller.RV_CONTROLLERS, "deployed_n25"
+    starts = {"disc": [_row("centralized", 50), *(_row(p, 50, mean=10.5) for p in rv)],
+              "ring": [_row("centralized", 50), *(_row(p, 50, cr=ring_cr if p == deployed else 100.0,
+                                                        mean=ring_time if p == deployed else 11.0) for p in rv)]}
     hold_rows = [_row("centralized", 100, hold_rate=100.0, p95_time=10.0),
-                 _row("deployed_n25", 100, hold_rate=hold, p95_time=p95)]
-    size = [_row("centralized", 500), _row("deployed_n25", 500, cr=92.0)]
-    assignment = [_row(p, k, mean=10.0 if p == "centralized" else 12.0) for p in controller.PA_POLICIES for k in (10, 20)]
-    assignment += [_row("centralized", 50), _row("deployed_pa_n25", 50, cr=91.0, mean=pa50_time),
-                   _row("deployed_pa_n25_k20", 50, cr=99.0, mean=14.0)]
+                 *(_row(p, 100, hold_rate=hold if p == deployed else 100.0, p95_time=p95 if p == deployed else 14.0)
+                   for p in rv)]
+    size = [_row("centralized", 500), *(_row(p, 500, cr=92.0) for p in rv)]
+    assignment = [_row("centralized", k) for k in (10, 20, 50)]
+    assignment += [_row(p, k, mean=12.0) for p in controller.PA_CONTROLLERS for k in (10, 20)]
+    assignment += [_row(p, 50, cr=91.0 if p == "deployed_pa_n25" else 99.0,
+                        mean=pa50_time if p == "deployed_pa_n25" else 14.0) for p in controller.PA_CONTROLLERS]
+    assignment += [_row("guard_hold", k, cr=90.0, mean=hold_pa) for k in (10, 20, 50)]
     return {"starts": starts, "hold": hold_rows, "hold_steps": 300, "size": size, "assignment": assignment}
 
 
@@ -127,15 +135,19 @@ def _verdict(data, start):
 
 def test_controller_targets_are_met_only_where_every_cell_passes():
     assert {t["verdict"] for t in controller.targets(_controller_data())} == {"met"}
-    assert _verdict(_controller_data(ring_cr=90.0), "Start families") == "missed"
-    assert _verdict(_controller_data(ring_time=13.5), "Start families") == "missed"  # 1.35x the expert
-    assert _verdict(_controller_data(hold=94.0), "Hold") == "missed"
-    assert _verdict(_controller_data(p95=15.5), "Tail") == "missed"  # > 1.5x the expert's mean 10
+    assert _verdict(_controller_data(ring_cr=90.0), "deployed_n25, start families") == "missed"
+    assert _verdict(_controller_data(ring_cr=90.0), "learned_n25, start families") == "met"  # each controller alone
+    assert _verdict(_controller_data(ring_time=13.5), "deployed_n25, start families") == "missed"  # 1.35x the expert
+    assert _verdict(_controller_data(hold=94.0), "deployed_n25, hold") == "missed"
+    assert _verdict(_controller_data(p95=15.5), "deployed_n25, tail") == "missed"  # > 1.5x the expert's mean 10
     late = _controller_data(pa50_time=16.0)  # 1.6x the expert at K = 50
     assert _verdict(late, "Particle assignment, deployed_pa_n25: CR >= 90%") == "missed"
     assert _verdict(late, "Particle assignment, deployed_pa_n25: CR >= 95%") == "met"  # K <= 20 untouched
     assert _verdict(late, "Particle assignment, deployed_pa_n25_k20: CR >= 90%") == "met"
-    assert _verdict(_controller_data(), "Size: CR >= 90% at K = 500") == "met"
+    assert _verdict(_controller_data(), "deployed_n25, size: CR >= 90% at K = 500") == "met"
+    fast_control = _controller_data(hold_pa=13.0)  # the hold policy behind the guard faster at K = 10 and 20
+    assert _verdict(fast_control, "Particle assignment, learned_pa_n25: beats guard:hold") == "missed"
+    assert _verdict(_controller_data(), "Particle assignment, learned_pa_n25: beats guard:hold") == "met"
 
 
 @pytest.mark.slow
