@@ -16,6 +16,7 @@ import argparse
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -51,6 +52,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--lines", choices=["both", "train", "test"], default="both")
     parser.add_argument("--json", type=Path, help="also write the figures here (docs/render.py reads them)")
+    parser.add_argument("--keep-runs", type=Path, metavar="DIR",
+                        help="copy each clone's runs/ folder (what the train line trained) into DIR/<line>")
     args = parser.parse_args(argv)
     lines = readme_lines(ROOT / "README.md")
     if len(lines) != 2:
@@ -62,6 +65,8 @@ def main(argv: list[str] | None = None) -> int:
             clone = Path(tmp) / name
             subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
             results[name] = run_line(line, clone)
+            if args.keep_runs and (clone / "runs").is_dir():
+                shutil.copytree(clone / "runs", args.keep_runs / name, dirs_exist_ok=True)
             r = results[name]
             print(f"{name}: exit {r['returncode']}, {r['wall_s']:.0f} s (load before {r['load_before']:.2f})"
                   + (f"; {r['summary']}" if r["summary"] else ""))
