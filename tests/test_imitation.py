@@ -34,6 +34,27 @@ def _segments(net):
     }, batch_size=[N, L])
 
 
+def _ambiguous(*, hold: slice, move: slice, action: int):
+    """A net and segments in which every swarm sees the same, some labelled hold and the
+    others ``action``."""
+    net = _net()
+    segments = _segments(net)
+    labels = segments.get(keys.EXPERT_ACTION)
+    labels[hold] = 0
+    labels[move] = action
+    segments.get(keys.OBSERVATION)[:] = 1.0
+    segments.get(keys.NEIGHBOUR_BINS)[:] = segments.get(keys.NEIGHBOUR_BINS)[0].clone()
+    return net, segments
+
+
+def _fit(net, segments, loss, *, steps: int) -> None:
+    optimizer = torch.optim.Adam(net.parameters(), lr=1e-2)
+    for _ in range(steps):
+        optimizer.zero_grad()
+        loss(segments)["loss_imitation"].backward()
+        optimizer.step()
+
+
 def test_the_loss_is_the_mean_cross_entropy_and_hold_weight_reweights_the_hold_labels():
     net = _net()
     segments = _segments(net)
@@ -52,19 +73,8 @@ def test_a_hold_weight_below_one_moves_probability_away_from_hold():
     # the same ambiguous sample labelled hold and move equally often: the fit puts less on hold
     fits = {}
     for weight in (1.0, 0.5):
-        net = _net()
-        segments = _segments(net)
-        labels = segments.get(keys.EXPERT_ACTION)
-        labels[:] = 0
-        labels[: N // 2] = 3
-        segments.get(keys.OBSERVATION)[:] = 1.0  # every swarm sees the same, its labels differ
-        segments.get(keys.NEIGHBOUR_BINS)[:] = segments.get(keys.NEIGHBOUR_BINS)[0].clone()
-        loss = ImitationLoss(net, hold_weight=weight)
-        optimizer = torch.optim.Adam(net.parameters(), lr=1e-2)
-        for _ in range(500):
-            optimizer.zero_grad()
-            loss(segments)["loss_imitation"].backward()
-            optimizer.step()
+        net, segments = _ambiguous(hold=slice(N // 2, None), move=slice(None, N // 2), action=3)
+        _fit(net, segments, ImitationLoss(net, hold_weight=weight), steps=500)
         fits[weight] = unroll(net, segments).softmax(-1)[..., 0].mean().item()
     assert fits[1.0] == pytest.approx(0.5, abs=0.05)
     assert fits[0.5] == pytest.approx(1 / 3, abs=0.05)  # the weighted optimum: 0.5 * 0.5 / (0.5 * 0.5 + 0.5)
@@ -124,22 +134,11 @@ def test_fitting_with_keep_links_leaves_no_most_likely_action_that_breaks_a_link
     # labels that disagree with the allowed sets: the cross-entropy alone keeps unsafe choices
     unsafe = {}
     for weight in (0.0, 2.0):
-        net = _net()
-        segments = _segments(net)
+        net, segments = _ambiguous(hold=slice(None, N // 2), move=slice(N // 2, None), action=5)
         allowed = _allowed(segments)
+        allowed[..., 5] = False  # the move breaks a link
         segments.set(keys.ALLOWED_ACTIONS, allowed)
-        labels = segments.get(keys.EXPERT_ACTION)
-        labels[: N // 2] = 0  # half the swarms labelled hold, half a move,
-        labels[N // 2:] = 5  # on states that look alike
-        allowed[..., 5] = False
-        segments.get(keys.OBSERVATION)[:] = 1.0
-        segments.get(keys.NEIGHBOUR_BINS)[:] = segments.get(keys.NEIGHBOUR_BINS)[0].clone()
-        loss = ImitationLoss(net, keep_links=weight)
-        optimizer = torch.optim.Adam(net.parameters(), lr=1e-2)
-        for _ in range(300):
-            optimizer.zero_grad()
-            loss(segments)["loss_imitation"].backward()
-            optimizer.step()
+        _fit(net, segments, ImitationLoss(net, keep_links=weight), steps=300)
         choice = unroll(net, segments).argmax(-1)
         unsafe[weight] = (~allowed.gather(-1, choice.unsqueeze(-1))).float().mean().item()
     assert unsafe[2.0] == 0.0 < unsafe[0.0]
