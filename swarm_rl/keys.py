@@ -33,6 +33,7 @@ FAILED = (AGENTS, "failed")  # [*B, K] bool, the agent has stopped and went sile
 STATE = "state"
 POSITIONS = (STATE, "positions")  # [*B, K, 2]
 VELOCITIES = (STATE, "velocities")  # [*B, K, 2]
+PREVIOUS_ACTION = (STATE, "previous_action")  # [*B, K] int64, with the previous_action observation block
 TARGETS = (STATE, "targets")  # [*B, K, 2] (particle assignment only)
 GOAL = (STATE, "goal")  # [*B, 2] the goal point (guided navigation only)
 INFORMED = (STATE, "informed")  # [*B, K] bool, the agents that know the goal (guided navigation only)

@@ -7,7 +7,7 @@ import torch
 from torchrl.envs.utils import step_mdp
 
 from swarm_rl import keys
-from swarm_rl.core.blocks import RANGE_STEPS, agent_ranges, previous_action, range_steps
+from swarm_rl.core.blocks import RANGE_STEPS, agent_ranges, agent_ranges_of_offsets, previous_action, range_steps
 from swarm_rl.tasks import RendezvousEnv
 from swarm_rl.tasks import make_env
 from swarm_rl.trainers.config import load_config
@@ -37,6 +37,31 @@ def test_agent_ranges_hold_the_farthest_neighbour_of_each_bin_on_both_layouts():
     row = blocks["dense"][0, 0]
     assert row[1] == 15 and row[0] == 2 and row.sum() == 17  # ceil(16 * 0.90006) and ceil(16 * 0.0707)
     assert blocks["dense"][0, 4].sum() == 0  # nobody in sight
+
+
+def test_ranges_of_measured_offsets_equal_the_ranges_of_positions_when_exact():
+    from swarm_rl.core.geometry import relative_positions, visible_bins
+
+    positions = torch.rand(3, 12, 2, generator=torch.Generator().manual_seed(4)) * 2.0
+    view = visible_bins(positions, d_lim=1.0, r_in=0.2, num_sectors=8)
+    exact = agent_ranges(positions, view.visible, view.bins, d_lim=1.0, num_bins=9)
+    measured = agent_ranges_of_offsets(relative_positions(positions), view.visible, view.bins, d_lim=1.0, num_bins=9)
+    assert torch.equal(measured, exact) and exact.any()
+
+
+def test_a_noisy_view_rebuilds_every_block_of_the_observation():
+    from torchrl.envs import TransformedEnv
+
+    from swarm_rl.transforms import Faults
+
+    env = make_env("rendezvous", num_agents=6, batch_size=[2], seed=1, observe=["agent_ranges", "previous_action"])
+    noisy = Faults(observation_noise=0.05).apply(env)
+    assert isinstance(noisy, TransformedEnv)
+    td = noisy.rollout(4, lambda td: td.set(keys.ACTION, torch.full((2, 6), 3)), break_when_any_done=False)
+    obs = td.get(keys.OBSERVATION)
+    assert obs.shape[-1] == env.observation_dim == 27
+    assert torch.equal(obs[:, 1:, :, 18:], torch.nn.functional.one_hot(torch.tensor(3), 9).float().expand(2, 3, 6, 9))
+    assert (obs[..., 9:18] <= RANGE_STEPS).all() and obs[..., 9:18].any()
 
 
 def test_previous_action_is_the_last_action_taken_and_hold_after_a_reset():

@@ -203,8 +203,13 @@ def test_evaluate_on_two_workers_gives_the_serial_rows_bit_for_bit():
     from swarm_rl.trainers.loop import PolicyByName
     from swarm_rl.transforms import Faults
 
+    from swarm_rl.io.checkpoint import load, observed_blocks
+
     torch.manual_seed(0)
-    net = DistributedPolicyNet(obs_dim=9, num_bins=9, comm_size=3, hidden=[8])  # picklable policy factory
+    observe = observed_blocks(load("checkpoints/rendezvous_n25.pt"))  # one env for both networks
+    like = RendezvousEnv(num_agents=4, batch_size=[1], observe=observe)
+    net = DistributedPolicyNet(obs_dim=like.observation_dim, num_bins=9, comm_size=3, hidden=[8],
+                               block_scales=like.observation_scales)  # picklable policy factory
     common = dict(task="rendezvous", policies=["centralized", "learned", "checkpoints/rendezvous_n25.pt"],
                   agents=[4, 7], trials=3, seed=5, env_kwargs={"horizon": 40}, make_policy=PolicyByName(net),
                   deterministic=False,

@@ -10,11 +10,13 @@ from swarm_rl.core.records import BinGeometry
 from swarm_rl.cli import main
 from swarm_rl.tasks import make_env, make_policy
 from swarm_rl.evaluation.policies import load_learned_policy
+from swarm_rl.io.checkpoint import load, observed_blocks
 from swarm_rl.modules import MessageChannel, route
 from swarm_rl.transforms import AgentFailure, Faults, NeighbourGraph
 
 B, K, P, N = 3, 5, 9, 4
 CHECKPOINT = "checkpoints/rendezvous_n25.pt"
+OBSERVE = observed_blocks(load(CHECKPOINT))  # the shipped policy's observation blocks
 RECORDED = (keys.ACTION, keys.POSITIONS, keys.OBSERVATION, keys.NEIGHBOUR_BINS, keys.FAILED,
             ("next", *keys.MESSAGE), ("next", *keys.POSITIONS), ("next", *keys.VELOCITIES))
 
@@ -30,15 +32,31 @@ def _trajectory(env, policy, steps=15):
 
 
 def _env(seed=3, k=K):
-    return make_env("rendezvous", num_agents=k, batch_size=[B], seed=seed)
+    return make_env("rendezvous", num_agents=k, batch_size=[B], seed=seed, observe=OBSERVE)
 
 
-def test_zero_faults_give_exactly_the_fault_free_rollout():
-    env = _env()
-    clean = _trajectory(env, load_learned_policy(CHECKPOINT, env))
-    zero = TransformedEnv(_env(), Compose(AgentFailure(fraction=0.0), NeighbourGraph(noise=0.0)))
-    channel = MessageChannel(dropout=0.0, noise=0.0)
-    faulty = _trajectory(zero, load_learned_policy(CHECKPOINT, zero, channel=channel))
+def _untrained(env, channel=None):
+    from swarm_rl.modules.policy import DistributedPolicyNet, make_actor
+
+    torch.manual_seed(2)
+    net = DistributedPolicyNet(obs_dim=env.observation_dim, num_bins=P, comm_size=4, hidden=[8],
+                               block_scales=env.observation_scales)
+    return make_actor(net, channel=channel)
+
+
+@pytest.mark.parametrize("observe", [OBSERVE, ["agent_ranges", "previous_action"]], ids=["shipped", "blocks"])
+def test_zero_faults_give_exactly_the_fault_free_rollout(observe):
+    """The fault view (NeighbourGraph) rebuilds the env's whole observation, further blocks too."""
+    def policy(env, channel=None):
+        if observe == OBSERVE:
+            return load_learned_policy(CHECKPOINT, env, channel=channel)
+        return _untrained(env, channel)
+
+    make = lambda: make_env("rendezvous", num_agents=K, batch_size=[B], seed=3, observe=observe)  # noqa: E731
+    env = make()
+    clean = _trajectory(env, policy(env))
+    zero = TransformedEnv(make(), Compose(AgentFailure(fraction=0.0), NeighbourGraph(noise=0.0, blocks=observe)))
+    faulty = _trajectory(zero, policy(zero, MessageChannel(dropout=0.0, noise=0.0)))
     for key in (keys.ACTION, keys.POSITIONS, ("next", *keys.MESSAGE), keys.OBSERVATION):
         assert torch.equal(faulty.get(key), clean.get(key)), key
     assert not faulty.get(keys.FAILED).any()

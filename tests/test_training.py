@@ -125,7 +125,8 @@ def test_patch_starts_change_training_but_not_the_evaluation_states(tmp_path):
 
 def test_disc_configs_pass_no_start_and_others_pass_theirs():
     assert training_env_options(load_config([])) == {"patch_of": 100, "goal_hold": 20, "shield_labels": True}
-    assert training_env_options(load_config(["env.patch_of=0", "env.goal_hold=0", "env.shield_labels=false"])) == {}
+    assert training_env_options(load_config(["env.patch_of=0", "env.goal_hold=0", "env.shield_labels=false",
+                                             "curriculum=[]"])) == {}
     assert training_env_options(load_config(["env.start=mixed"])) == {"patch_of": 100, "start": "mixed", "goal_hold": 20,
                                                                  "shield_labels": True}
 

@@ -55,6 +55,17 @@ def agent_ranges(positions: torch.Tensor, graph: torch.Tensor, bins: torch.Tenso
     return out[:, :num_bins].reshape(*positions.shape[:-1], num_bins)
 
 
+def agent_ranges_of_offsets(relative: torch.Tensor, visible: torch.Tensor, bins: torch.Tensor, *, d_lim: float,
+                            num_bins: int) -> torch.Tensor:
+    """The ``agent_ranges`` block [*B, K, P] from measured offsets (noisy views): relative
+    [*B, K, K, 2] (j seen from i), the visibility [*B, K, K] bool and bins [*B, K, K] they give."""
+    x, y = relative[..., 0], relative[..., 1]
+    steps = torch.where(visible, range_steps((x * x + y * y).sqrt(), d_lim), 0.0).to(torch.float32)
+    out = torch.zeros(*bins.shape[:-1], num_bins + 1, dtype=torch.float32, device=relative.device)
+    out = out.scatter_reduce(-1, torch.where(visible, bins, num_bins), steps, "amax")
+    return out[..., :num_bins]
+
+
 def previous_action(action: torch.Tensor, num_bins: int) -> torch.Tensor:
     """The ``previous_action`` block [*B, K, P] float32 of the actions [*B, K]."""
     return torch.nn.functional.one_hot(action, num_bins).to(torch.float32)

@@ -197,7 +197,8 @@ class Faults:
             if env.sparse and self.observation_noise:
                 raise ValueError("fault observation_noise needs the dense layout: --env neighbours=dense")
             out.append(NeighbourGraph(geometry=replace(env.geometry, d_lim=radius), noise=self.observation_noise,
-                                      seed=seed + 1, neighbours="sparse" if env.sparse else "dense"))
+                                      seed=seed + 1, neighbours="sparse" if env.sparse else "dense",
+                                      blocks=tuple(getattr(env, "observe", ())), block_d_lim=env.d_lim))
         return out
 
     def apply(self, env, *, seed: int = 0):

@@ -30,6 +30,7 @@ from swarm_rl.core.geometry import (
     visibility,
     visible_bins,
 )
+from swarm_rl.core.blocks import BLOCKS, RANGE_STEPS, agent_ranges, agent_ranges_of_offsets, previous_action
 from swarm_rl.core.neighbours import neighbour_view
 from swarm_rl.core.records import BinGeometry
 from swarm_rl.transforms._specs import agent_count, finite, set_agent_entry
@@ -50,6 +51,11 @@ class NeighbourGraph(Transform):
         neighbours: ``"dense"`` (default) or ``"sparse"``: the layout of the graph it writes
             (the env's ``sparse`` attribute says which one an env emits). Observation noise
             needs the dense layout.
+        blocks: further observation blocks to append after the counts, as an env with
+            ``observe=blocks`` does (:mod:`swarm_rl.core.blocks`), built from the same
+            (noisy, or reduced) view: ``agent_ranges`` in steps of ``block_d_lim`` (default
+            the geometry's ``d_lim``: give the env's when the view is reduced), and
+            ``previous_action`` from ``("state", "previous_action")``.
     """
 
     def __init__(
@@ -61,6 +67,8 @@ class NeighbourGraph(Transform):
         noise: float = 0.0,
         seed: int = 0,
         neighbours: str = "dense",
+        blocks: tuple[str, ...] = (),
+        block_d_lim: float | None = None,
     ):
         if not isinstance(geometry, BinGeometry):
             raise ValueError(f"geometry must be a BinGeometry, got {type(geometry).__name__}")
@@ -71,40 +79,60 @@ class NeighbourGraph(Transform):
         self.sparse = neighbours == "sparse"
         if self.sparse and noise > 0:
             raise ValueError("noise (observation noise) needs neighbours='dense'")
+        self.blocks = tuple(blocks)
+        if len(set(self.blocks)) != len(self.blocks) or not set(self.blocks) <= set(BLOCKS):
+            raise ValueError(f"blocks must be distinct names among {', '.join(BLOCKS)}, got {list(blocks)}")
         out_keys = [observation_key, keys.NEIGHBOURS if self.sparse else keys.ADJACENCY, keys.NEIGHBOUR_BINS]
         if noise > 0:
             out_keys.append(keys.RELATIVE_POSITIONS)
-        super().__init__(in_keys=[positions_key], out_keys=out_keys)
+        in_keys = [positions_key, *([keys.PREVIOUS_ACTION] if "previous_action" in self.blocks else [])]
+        super().__init__(in_keys=in_keys, out_keys=out_keys)
         self.geometry = geometry
         self.d_lim, self.num_bins = geometry.d_lim, geometry.num_bins
+        self.block_d_lim = float(block_d_lim) if block_d_lim is not None else self.d_lim
         self.noise = float(noise)
         self.generator = torch.Generator(device="cpu").manual_seed(int(seed))  # CPU draws: alike on every device
 
-    def graph(self, positions: torch.Tensor) -> dict:
-        """positions [*B, K, 2] -> the out-keys' values."""
+    def graph(self, positions: torch.Tensor, previous: torch.Tensor | None = None) -> dict:
+        """positions [*B, K, 2] (and the previous actions [*B, K], for that block) -> the
+        out-keys' values."""
         observation_key, adjacency_key, bins_key = self.out_keys[:3]
+        relative = None
         if self.sparse:
             view = neighbour_view(positions, **self.geometry.as_dict())
-            return {observation_key: view.counts, adjacency_key: view.neighbours, bins_key: view.bins}
-        if self.noise == 0:
+            counts, graph, bins = view.counts, view.neighbours, view.bins
+        elif self.noise == 0:
             view = visible_bins(positions, **self.geometry.as_dict())
-            return {observation_key: view.counts, adjacency_key: view.visible, bins_key: view.bins}
-        relative = relative_positions(positions)  # [*B, K, K, 2], j seen from i
-        draw = torch.randn(relative.shape, generator=self.generator, dtype=relative.dtype, device="cpu")
-        relative = relative + self.noise * draw.to(relative.device)
-        visible = visibility(squared_norm(relative), self.d_lim, exclude_self=True)
-        bins = masked_bins(radial_bins(relative, r_in=self.geometry.r_in, num_sectors=self.geometry.num_sectors),
-                           visible, self.num_bins)
-        return {
-            observation_key: bin_counts(bins, self.num_bins),
-            adjacency_key: visible,
-            bins_key: bins,
-            keys.RELATIVE_POSITIONS: relative,
-        }
+            counts, graph, bins = view.counts, view.visible, view.bins
+        else:
+            relative = relative_positions(positions)  # [*B, K, K, 2], j seen from i
+            draw = torch.randn(relative.shape, generator=self.generator, dtype=relative.dtype, device="cpu")
+            relative = relative + self.noise * draw.to(relative.device)
+            graph = visibility(squared_norm(relative), self.d_lim, exclude_self=True)
+            bins = masked_bins(radial_bins(relative, r_in=self.geometry.r_in, num_sectors=self.geometry.num_sectors),
+                               graph, self.num_bins)
+            counts = bin_counts(bins, self.num_bins)
+        out = {observation_key: torch.cat([counts, *self._blocks(positions, graph, bins, relative, previous)], dim=-1),
+               adjacency_key: graph, bins_key: bins}
+        if relative is not None:
+            out[keys.RELATIVE_POSITIONS] = relative
+        return out
+
+    def _blocks(self, positions, graph, bins, relative, previous) -> list[torch.Tensor]:
+        made = []
+        for name in self.blocks:
+            if name == "previous_action":
+                made.append(previous_action(previous, self.num_bins))
+            elif relative is not None:
+                made.append(agent_ranges_of_offsets(relative, graph, bins, d_lim=self.block_d_lim, num_bins=self.num_bins))
+            else:
+                made.append(agent_ranges(positions, graph, bins, d_lim=self.block_d_lim, num_bins=self.num_bins))
+        return made
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         positions = finite(next_tensordict.get(self.in_keys[0]), self.in_keys[0])
-        next_tensordict.update(self.graph(positions))
+        previous = next_tensordict.get(keys.PREVIOUS_ACTION) if "previous_action" in self.blocks else None
+        next_tensordict.update(self.graph(positions, previous))
         return next_tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
@@ -115,8 +143,10 @@ class NeighbourGraph(Transform):
         batch, p = tuple(observation_spec.shape), self.num_bins
         device = observation_spec.device
         observation_key, adjacency_key, bins_key = self.out_keys[:3]
+        high = max(k, RANGE_STEPS) if "agent_ranges" in self.blocks else k
         set_agent_entry(observation_spec, observation_key,
-                        Bounded(0, k, shape=(*batch, k, p), dtype=torch.float32, device=device))
+                        Bounded(0, high, shape=(*batch, k, p * (1 + len(self.blocks))), dtype=torch.float32,
+                                device=device))
         width = -1 if self.sparse else k  # neighbour lists: as wide as the largest degree
         graph = (Categorical(k + 1, shape=(*batch, k, -1), dtype=torch.int64, device=device) if self.sparse
                  else Binary(n=k, shape=(*batch, k, k), dtype=torch.bool, device=device))
@@ -130,4 +160,4 @@ class NeighbourGraph(Transform):
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}({self.geometry}, noise={self.noise}, positions_key={self.in_keys[0]}, "
-                f"neighbours={'sparse' if self.sparse else 'dense'!r})")
+                f"neighbours={'sparse' if self.sparse else 'dense'!r}, blocks={self.blocks})")
