@@ -236,3 +236,21 @@ def test_the_controller_targets_come_from_their_file(tmp_path):
     broken.write_text("hold_min: 95\n")
     with pytest.raises(ValueError, match="missing target field 'starts_min'"):
         load_targets(broken)
+
+
+def test_labelled_policies_name_the_observation_blocks_their_files_read(tmp_path):
+    from swarm_rl.io.checkpoint import env_params, policy_payload, save_atomic
+    from swarm_rl.modules.policy import DistributedPolicyNet
+    from swarm_rl.reproduce.common import LabelledPolicies, evaluate_labelled
+    from swarm_rl.tasks import make_env
+
+    env = make_env("rendezvous", num_agents=4, batch_size=[1], observe=["agent_ranges", "previous_action"])
+    net = DistributedPolicyNet(obs_dim=env.observation_dim, num_bins=9, comm_size=2, hidden=[8],
+                               block_scales=env.observation_scales)
+    path = save_atomic(policy_payload(task="rendezvous", net=net, env_params=env_params(env), config=None),
+                       tmp_path / "blocks.pt")
+    policies = LabelledPolicies({"mine": path, "wrapped": f"shield:{path}", "expert": "centralized"})
+    assert policies.observation("mine", "expert") == {"observe": ["agent_ranges", "previous_action"]}
+    assert policies.observation("wrapped") == policies.observation("mine") and policies.observation("expert") == {}
+    rows = evaluate_labelled(task="rendezvous", policies={"mine": path}, trials_per_k={4: 2}, seed=0, progress=False)
+    assert rows[0]["policy"] == "mine" and rows[0]["trials"] == 2

@@ -44,16 +44,19 @@ def fault_sweep(
     failure_step: int = FAILURE_STEP,
     make_policy=None,
     progress: bool = True,
+    env_kwargs: dict | None = None,
 ) -> list[dict]:
     """One row per (fault, level, policy) on rendezvous with ``num_agents`` agents;
-    ``make_policy(name, env, channel=...)`` as in :func:`evaluate` (default: by name/path)."""
+    ``make_policy(name, env, channel=...)`` and ``env_kwargs`` as in :func:`evaluate`
+    (default: by name/path)."""
     rows = []
     for fault, values in (levels or LEVELS).items():
         for level in values:
             extra = {"failure_step": failure_step} if fault == "agent_failure" and level else {}
             faults = Faults(**{fault: level}, **extra)
             cells = evaluate(task="rendezvous", policies=policies, agents=[num_agents], trials=trials,
-                             seed=seed, faults=faults, make_policy=make_policy, progress=progress)
+                             seed=seed, faults=faults, make_policy=make_policy, progress=progress,
+                             env_kwargs=env_kwargs)
             rows += [{"fault": fault, "level": level, **row} for row in cells]
     return rows
 

@@ -25,7 +25,8 @@ def run(out_dir: Path, settings: Settings) -> dict:
     factory = LabelledPolicies(settings.checkpoints)
     figures, outcomes = [], {}
     for task, name, deterministic in episodes:
-        env = make_env(task, num_agents=size[task], batch_size=[1], seed=settings.seed, expert_labels=False)
+        env = make_env(task, num_agents=size[task], batch_size=[1], seed=settings.seed, expert_labels=False,
+                       **factory.observation(name))
         torch.manual_seed(settings.seed)
         result = run_episodes(env, factory(name, env), record=True, deterministic=deterministic,
                               max_steps=size["max_steps"])

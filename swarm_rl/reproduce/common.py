@@ -62,6 +62,12 @@ class LabelledPolicies:
     def __call__(self, label, env):
         return resolve_policy(str(self.policies[label]), env)
 
+    def observation(self, *labels) -> dict:
+        """The env options (``{"observe": [...]}`` or ``{}``) the files of ``labels`` read."""
+        from swarm_rl.evaluation.policies import policy_observation
+
+        return policy_observation([str(self.policies[label]) for label in labels])
+
 
 def evaluate_labelled(*, task: str, policies: dict[str, str | Path], trials_per_k: dict[int, int],
                       seed: int, progress: bool, deterministic: bool = True, hold_steps: int = 0,
@@ -69,7 +75,11 @@ def evaluate_labelled(*, task: str, policies: dict[str, str | Path], trials_per_
     """``evaluate`` at each K with its own trial count (every policy on the same initial
     states of that K), each row with its 95% intervals (:func:`with_intervals`);
     ``hold_steps``: the hold window after the goal, ``workers``: processes, ``env_kwargs``:
-    env options (``evaluate``'s)."""
+    env options (``evaluate``'s), to which the observation blocks the policy files read are
+    added."""
+    from swarm_rl.evaluation.policies import policy_observation
+
+    env_kwargs = {**(env_kwargs or {}), **policy_observation([str(p) for p in policies.values()], env_kwargs)}
     rows = []
     for trials in dict.fromkeys(trials_per_k.values()):  # one evaluate (one worker pool) per trial count
         agents = [k for k, n in trials_per_k.items() if n == trials]

@@ -45,7 +45,7 @@ def run(out_dir: Path, settings: Settings) -> dict:
     frames, diameters, times = {}, {}, {}
     for name in POLICIES:
         env = make_env("rendezvous", num_agents=size["agents"], batch_size=[size["trials"]],
-                       seed=settings.seed, expert_labels=False)
+                       seed=settings.seed, expert_labels=False, **factory.observation(*POLICIES))
         episodes = run_episodes(env, factory(name, env), max_steps=size["max_steps"], record=True)
         frames[name] = episodes.frames
         diameters[name] = torch.stack([f[keys.DIAMETER].reshape(-1) for f in episodes.frames])  # [T, B]
