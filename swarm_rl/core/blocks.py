@@ -69,3 +69,20 @@ def agent_ranges_of_offsets(relative: torch.Tensor, visible: torch.Tensor, bins:
 def previous_action(action: torch.Tensor, num_bins: int) -> torch.Tensor:
     """The ``previous_action`` block [*B, K, P] float32 of the actions [*B, K]."""
     return torch.nn.functional.one_hot(action, num_bins).to(torch.float32)
+
+
+def make_blocks(names, *, positions: torch.Tensor, graph: torch.Tensor, bins: torch.Tensor,
+                previous: torch.Tensor | None, d_lim: float, num_bins: int,
+                relative: torch.Tensor | None = None) -> list[torch.Tensor]:
+    """The blocks ``names`` (in that order), each [*B, K, P], of one view: the graph and bins
+    in either layout, the previous actions [*B, K] (for ``previous_action``), and, for a
+    noisy view, the measured offsets [*B, K, K, 2] the dense graph was made from."""
+    made = []
+    for name in names:
+        if name == "previous_action":
+            made.append(previous_action(previous, num_bins))
+        elif relative is not None:
+            made.append(agent_ranges_of_offsets(relative, graph, bins, d_lim=d_lim, num_bins=num_bins))
+        else:
+            made.append(agent_ranges(positions, graph, bins, d_lim=d_lim, num_bins=num_bins))
+    return made

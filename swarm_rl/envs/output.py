@@ -62,9 +62,6 @@ class Emission:
 
     def _blocks(self, state: TensorDict, graph: torch.Tensor, bins: torch.Tensor) -> list[torch.Tensor]:
         """The further observation blocks (:attr:`observe`), each [n, K, P]."""
-        made = {
-            "agent_ranges": lambda: blocks.agent_ranges(state["positions"], graph, bins, d_lim=self.d_lim,
-                                                        num_bins=self.num_bins),
-            "previous_action": lambda: blocks.previous_action(state["previous_action"], self.num_bins),
-        }
-        return [made[name]() for name in self.observe]
+        return blocks.make_blocks(self.observe, positions=state["positions"], graph=graph, bins=bins,
+                                  previous=state.get("previous_action", None), d_lim=self.d_lim,
+                                  num_bins=self.num_bins)

@@ -62,11 +62,12 @@ class LabelledPolicies:
     def __call__(self, label, env):
         return resolve_policy(str(self.policies[label]), env)
 
-    def observation(self, *labels) -> dict:
-        """The env options (``{"observe": [...]}`` or ``{}``) the files of ``labels`` read."""
+    def observation(self, *labels, env_kwargs: dict | None = None) -> dict:
+        """The env options (``{"observe": [...]}`` or ``{}``) the files of ``labels`` (default:
+        all) read; a ValueError where they, or ``env_kwargs``, disagree."""
         from swarm_rl.evaluation.policies import policy_observation
 
-        return policy_observation([str(self.policies[label]) for label in labels])
+        return policy_observation([str(self.policies[label]) for label in labels or self.policies], env_kwargs)
 
 
 def evaluate_labelled(*, task: str, policies: dict[str, str | Path], trials_per_k: dict[int, int],
@@ -77,14 +78,13 @@ def evaluate_labelled(*, task: str, policies: dict[str, str | Path], trials_per_
     ``hold_steps``: the hold window after the goal, ``workers``: processes, ``env_kwargs``:
     env options (``evaluate``'s), to which the observation blocks the policy files read are
     added."""
-    from swarm_rl.evaluation.policies import policy_observation
-
-    env_kwargs = {**(env_kwargs or {}), **policy_observation([str(p) for p in policies.values()], env_kwargs)}
+    labelled = LabelledPolicies(policies)
+    env_kwargs = {**(env_kwargs or {}), **labelled.observation(env_kwargs=env_kwargs)}
     rows = []
     for trials in dict.fromkeys(trials_per_k.values()):  # one evaluate (one worker pool) per trial count
         agents = [k for k, n in trials_per_k.items() if n == trials]
         rows += evaluate(task=task, policies=list(policies), agents=agents, trials=trials, seed=seed,
-                         make_policy=LabelledPolicies(policies), deterministic=deterministic,
+                         make_policy=labelled, deterministic=deterministic,
                          hold_steps=hold_steps, workers=workers, progress=progress, env_kwargs=env_kwargs)
     return [with_intervals(r) for r in rows]
 

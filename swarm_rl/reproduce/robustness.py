@@ -7,9 +7,9 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from swarm_rl.evaluation.policies import policy_observation, resolve_policy
+from swarm_rl.evaluation.policies import resolve_policy
 from swarm_rl.evaluation.robustness import FAILURE_STEP, LABELS, LEVELS, compare, fault_sweep, plot_fault_sweep
-from swarm_rl.reproduce.common import Settings, fmt_cell
+from swarm_rl.reproduce.common import LabelledPolicies, Settings, fmt_cell
 from swarm_rl.reproduce.stats import with_intervals
 
 NAME = "robustness"
@@ -30,7 +30,7 @@ def run(out_dir: Path, settings: Settings) -> dict:
         return resolve_policy(str(paths[label]), env, channel=channel)
 
     levels = QUICK_LEVELS if settings.quick else LEVELS
-    observe = policy_observation([str(p) for p in paths.values()])  # the blocks the files read
+    observe = LabelledPolicies(paths).observation()  # the blocks the files read
     rows = fault_sweep(policies=POLICIES, **size, seed=settings.seed, levels=levels, make_policy=factory,
                        progress=settings.progress, env_kwargs=observe)
     rows = [with_intervals(r) for r in rows]

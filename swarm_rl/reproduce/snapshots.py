@@ -43,9 +43,10 @@ def run(out_dir: Path, settings: Settings) -> dict:
                 "learned_n25": settings.checkpoints["learned_n25"], "learned_n0": settings.checkpoints["learned_n0"]}
     factory = LabelledPolicies(policies)
     frames, diameters, times = {}, {}, {}
+    observe = factory.observation(*POLICIES)  # one env for every policy: the same starts
     for name in POLICIES:
         env = make_env("rendezvous", num_agents=size["agents"], batch_size=[size["trials"]],
-                       seed=settings.seed, expert_labels=False, **factory.observation(*POLICIES))
+                       seed=settings.seed, expert_labels=False, **observe)
         episodes = run_episodes(env, factory(name, env), max_steps=size["max_steps"], record=True)
         frames[name] = episodes.frames
         diameters[name] = torch.stack([f[keys.DIAMETER].reshape(-1) for f in episodes.frames])  # [T, B]

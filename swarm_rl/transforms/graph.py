@@ -30,7 +30,7 @@ from swarm_rl.core.geometry import (
     visibility,
     visible_bins,
 )
-from swarm_rl.core.blocks import BLOCKS, RANGE_STEPS, agent_ranges, agent_ranges_of_offsets, previous_action
+from swarm_rl.core.blocks import BLOCKS, RANGE_STEPS, make_blocks
 from swarm_rl.core.neighbours import neighbour_view
 from swarm_rl.core.records import BinGeometry
 from swarm_rl.transforms._specs import agent_count, finite, set_agent_entry
@@ -112,22 +112,12 @@ class NeighbourGraph(Transform):
             bins = masked_bins(radial_bins(relative, r_in=self.geometry.r_in, num_sectors=self.geometry.num_sectors),
                                graph, self.num_bins)
             counts = bin_counts(bins, self.num_bins)
-        out = {observation_key: torch.cat([counts, *self._blocks(positions, graph, bins, relative, previous)], dim=-1),
-               adjacency_key: graph, bins_key: bins}
+        further = make_blocks(self.blocks, positions=positions, graph=graph, bins=bins, previous=previous,
+                              d_lim=self.block_d_lim, num_bins=self.num_bins, relative=relative)
+        out = {observation_key: torch.cat([counts, *further], dim=-1), adjacency_key: graph, bins_key: bins}
         if relative is not None:
             out[keys.RELATIVE_POSITIONS] = relative
         return out
-
-    def _blocks(self, positions, graph, bins, relative, previous) -> list[torch.Tensor]:
-        made = []
-        for name in self.blocks:
-            if name == "previous_action":
-                made.append(previous_action(previous, self.num_bins))
-            elif relative is not None:
-                made.append(agent_ranges_of_offsets(relative, graph, bins, d_lim=self.block_d_lim, num_bins=self.num_bins))
-            else:
-                made.append(agent_ranges(positions, graph, bins, d_lim=self.block_d_lim, num_bins=self.num_bins))
-        return made
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         positions = finite(next_tensordict.get(self.in_keys[0]), self.in_keys[0])
