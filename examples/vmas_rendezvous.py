@@ -3,8 +3,8 @@
     python examples/vmas_rendezvous.py --checkpoint checkpoints/rendezvous_n25.pt --agents 20 --envs 8
 
 The VMAS scenario (``swarm_rl.interop.vmas.RendezvousScenario``) integrates the forces;
-this package's transforms turn its positions into neighbour bins and the policy's discrete
-waypoint into a PD force. ``--policy expert`` drives with the centralized SEC expert's
+this package's transforms turn its positions into neighbour bins (and the observation blocks
+the checkpoint reads) and the policy's discrete waypoint into a PD force. ``--policy expert`` drives with the centralized SEC expert's
 labels instead, for comparison. Prints the rendezvous step of every swarm.
 """
 
@@ -16,7 +16,7 @@ import torch
 from torchrl.envs.utils import step_mdp
 
 from swarm_rl import keys
-from swarm_rl.interop.vmas import make_vmas_rendezvous, vmas_policy
+from swarm_rl.interop.vmas import make_vmas_rendezvous, vmas_observe, vmas_policy
 
 
 def expert(td):
@@ -34,8 +34,9 @@ def main(argv: list[str] | None = None) -> list[float]:
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
 
+    observe = vmas_observe(args.checkpoint) if args.policy == "learned" else []
     env = make_vmas_rendezvous(num_agents=args.agents, num_envs=args.envs, seed=args.seed,
-                               expert_labels=args.policy == "expert")
+                               expert_labels=args.policy == "expert", observe=observe)
     policy = vmas_policy(args.checkpoint) if args.policy == "learned" else expert
     times = torch.full((args.envs,), float("nan"))
     td = env.reset()

@@ -200,5 +200,5 @@ def test_a_checkpoint_with_a_bad_geometry_is_named(tmp_path):
     payload = ckpt.load(SHIPPED)
     payload["env_params"] = {**payload["env_params"], "r_in": 2.0}
     with pytest.raises(ValueError, match=r"checkpoint env_params: r_in must lie in \(0, d_lim\)"):
-        ckpt.check_compatible(payload, task="rendezvous", num_bins=9, obs_dim=9,
+        ckpt.check_compatible(payload, task="rendezvous", num_bins=9, obs_dim=payload["net"]["obs_dim"],
                               geometry=BinGeometry())

@@ -16,7 +16,7 @@ from swarm_rl.tasks import make_env
 from swarm_rl.deploy import AgentShield
 from swarm_rl.export import FORMAT, export_agent, metadata_path, shield_path
 from swarm_rl.modules.policy import DistributedPolicyNet, make_actor
-from swarm_rl.io.checkpoint import build_net, load, policy_payload, save_atomic
+from swarm_rl.io.checkpoint import build_net, load, observed_blocks, policy_payload, save_atomic
 from examples_loader import load_example  # tests/examples_loader.py
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -113,7 +113,8 @@ def test_metadata_describes_the_agent_and_its_task(exported, name):
     program = exported(name, "export")
     meta = json.loads(metadata_path(program).read_text())
     payload = load(ROOT / "checkpoints" / f"{name}.pt")
-    env = make_env(payload["task"], num_agents=3, batch_size=[1], seed=0, expert_labels=False)
+    env = make_env(payload["task"], num_agents=3, batch_size=[1], seed=0, expert_labels=False,
+                   observe=observed_blocks(payload))
     assert meta["format"] == FORMAT and meta["program"] == {"file": program.name, "format": "export"}
     assert meta["task"] == payload["task"] and meta["eps"] == env.eps
     assert (meta["num_bins"], meta["comm_size"], meta["obs_dim"]) == (

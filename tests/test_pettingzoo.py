@@ -15,6 +15,7 @@ pytest.importorskip("pettingzoo")
 from pettingzoo.test import parallel_api_test, parallel_seed_test  # noqa: E402
 
 from swarm_rl.evaluation.policies import load_learned_policy  # noqa: E402
+from swarm_rl.io.checkpoint import load, observed_blocks  # noqa: E402
 from swarm_rl.export import export_agent  # noqa: E402
 from gymnasium import spaces  # noqa: E402
 from torchrl.data import Binary, Bounded, Categorical, OneHot, Unbounded  # noqa: E402
@@ -202,8 +203,10 @@ def test_example_drives_every_agent_like_the_torchrl_actor(tmp_path, capsys, nam
     args = [str(program), "--agents", str(agents), "--seed", str(seed)]
     result = example.main(args + ([] if max_steps is None else ["--max-steps", str(max_steps)]))
     task = name.rsplit("_n", 1)[0]
-    env = make_env(task, num_agents=agents, batch_size=[1], seed=seed, expert_labels=False)
-    actor = load_learned_policy(ROOT / "checkpoints" / f"{name}.pt", env)
+    checkpoint = ROOT / "checkpoints" / f"{name}.pt"
+    env = make_env(task, num_agents=agents, batch_size=[1], seed=seed, expert_labels=False,
+                   observe=observed_blocks(load(checkpoint)))
+    actor = load_learned_policy(checkpoint, env)
     td, actions = env.reset(), []
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(result["steps"]):

@@ -144,9 +144,9 @@ def test_shielded_names_resolve_and_bad_ones_are_refused():
 
 
 def test_the_learned_policy_behind_the_shield_through_evaluate():
-    """An elongated start that splits the shipped policy's swarms; behind the shield none
-    splits (CR at least as high), and the rows carry the shielded name."""
-    learned = "checkpoints/rendezvous_n25.pt"
+    """An elongated start that splits the swarms of a policy trained on discs alone; behind
+    the shield fewer split (a higher CR), and the rows carry the shielded name."""
+    learned = "checkpoints/rendezvous_n25_disc.pt"
     rows = evaluate(task="rendezvous", policies=[learned, f"shield:{learned}"], agents=[40], trials=6,
                     seed=1000, env_kwargs={"start": "rectangle"}, progress=False)
     by_name = {row["policy"]: row for row in rows}

@@ -12,7 +12,8 @@ from torchrl.envs.utils import check_env_specs
 from swarm_rl import keys
 from swarm_rl.core.records import BinGeometry
 from swarm_rl.tasks import make_env
-from swarm_rl.transforms import AgentFailure, ExpertLabels, NeighbourGraph
+from swarm_rl.core.blocks import BLOCKS
+from swarm_rl.transforms import AgentFailure, ExpertLabels, NeighbourGraph, PreviousAction
 
 B, K = 3, 5
 
@@ -22,6 +23,8 @@ TRANSFORMS = {
     "graph_reduced": lambda: NeighbourGraph(geometry=BinGeometry(d_lim=0.6)),
     "labels": lambda: ExpertLabels(task="rendezvous"),
     "failure": lambda: AgentFailure(fraction=0.4, at_step=2, seed=3),
+    "previous_action": lambda: PreviousAction(),
+    "blocks": lambda: Compose(NeighbourGraph(blocks=BLOCKS), PreviousAction()),
 }
 
 
@@ -193,3 +196,29 @@ def test_transform_arguments_are_validated_naming_the_field():
         AgentFailure(fraction=1.0)
     with pytest.raises(KeyError, match="positions_key"):
         TransformedEnv(_WalkEnv(), NeighbourGraph()).observation_spec
+
+
+def test_previous_action_gives_any_env_the_observation_blocks_the_env_emits():
+    """PreviousAction + NeighbourGraph(blocks=...) on an env without blocks rebuild, step by
+    step and through a partial reset, the observation of the env made with ``observe``."""
+    plain = _env(Compose(NeighbourGraph(blocks=BLOCKS), PreviousAction()), labels=False, seed=4)
+    native = make_env("rendezvous", num_agents=K, batch_size=[B], seed=4, expert_labels=False, observe=BLOCKS)
+    td_plain, td_native = plain.reset(), native.reset()
+    assert torch.equal(td_plain[keys.OBSERVATION], td_native[keys.OBSERVATION])
+    generator = torch.Generator().manual_seed(0)
+    for _ in range(3):
+        action = torch.randint(0, native.num_bins, (B, K), generator=generator)
+        td_plain = plain.step(td_plain.set(keys.ACTION, action))["next"]
+        td_native = native.step(td_native.set(keys.ACTION, action))["next"]
+        assert torch.equal(td_plain[keys.OBSERVATION], td_native[keys.OBSERVATION])
+        assert torch.equal(td_plain[keys.PREVIOUS_ACTION], action)
+    mask = torch.tensor([True, False, False]).reshape(B, 1)
+    td_plain = plain.reset(td_plain.set(keys.RESET, mask))
+    assert torch.equal(td_plain[keys.PREVIOUS_ACTION][0], torch.zeros(K, dtype=torch.int64))
+    assert torch.equal(td_plain[keys.PREVIOUS_ACTION][1:], action[1:])
+
+
+def test_previous_action_rejects_forces():
+    env = _env(PreviousAction(), labels=False)
+    with pytest.raises(ValueError, match="discrete actions"):
+        env.transform.inv(env.reset().set(keys.ACTION, torch.zeros(B, K, 2)))

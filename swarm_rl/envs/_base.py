@@ -242,7 +242,7 @@ class SwarmEnv(TaskHooks, Emission, GraphLayout, EnvBase):
         self._physics = physics
         out = self._output(physics, failed, previous=self._last)
         self._last = self._draw_next_starts(out) if self.sparse else out
-        return self._last
+        return self._last.copy()  # transforms may rewrite what they get: the cache keeps the env's own
 
     def _failures(self, tensordict: TensorDictBase | None) -> torch.Tensor | None:
         """The failure steps [B, K] handed in with a reset or a step, if any."""

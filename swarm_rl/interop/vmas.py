@@ -6,12 +6,14 @@ connected visibility graph, the episode done when the swarm diameter is within `
 It observes ``{"position", "velocity"}`` per agent. ``make_vmas_rendezvous`` wraps it in
 torchrl's ``VmasEnv`` and composes this package's transforms on top:
 
-    VmasEnv  ->  NeighbourGraph (bins + counts, from the VMAS positions)
+    VmasEnv  ->  NeighbourGraph (bins + counts and the observation blocks, from the VMAS positions)
              ->  ExpertLabels (optional)
              ->  WaypointController (discrete waypoint -> PD force, VMAS's continuous action)
+             ->  PreviousAction (when the policy reads its last action: it keeps the discrete one)
 
 so that a checkpoint trained on :class:`~swarm_rl.tasks.RendezvousEnv` acts unchanged
-(``vmas_policy``). Requires ``pip install swarm-rl[vmas]``.
+(``vmas_policy``; ``make_vmas_rendezvous(observe=vmas_observe(checkpoint))`` appends the
+observation blocks the checkpoint reads). Requires ``pip install swarm-rl[vmas]``.
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ from vmas.simulator.scenario import BaseScenario
 from swarm_rl.core.geometry import is_connected, pairwise_squared_distances, visibility
 from swarm_rl.core.records import BinGeometry, Gains
 from swarm_rl.modules.policy import make_actor
-from swarm_rl.transforms import ExpertLabels, NeighbourGraph, WaypointController
+from swarm_rl.envs.checks import observation_blocks
+from swarm_rl.transforms import ExpertLabels, NeighbourGraph, PreviousAction, WaypointController
 
 AGENTS = "agents"
 POSITION = (AGENTS, "observation", "position")
@@ -105,26 +108,42 @@ def make_vmas_rendezvous(
     expert_labels: bool = False,
     geometry: BinGeometry = BinGeometry(),
     gains: Gains = Gains(),
+    observe=(),
     device: str = "cpu",
 ) -> TransformedEnv:
     """A VMAS rendezvous env that the package's policies can drive (batch ``[num_envs]``):
-    the bins of ``geometry``, the waypoint controller of ``gains`` (VMAS integrates it)."""
+    the bins of ``geometry``, the waypoint controller of ``gains`` (VMAS integrates it), and
+    the observation blocks ``observe`` after the counts, as :class:`~swarm_rl.tasks.RendezvousEnv`
+    with the same ``observe`` emits them."""
+    blocks = observation_blocks(observe)
     base = VmasEnv(scenario=RendezvousScenario(), num_envs=num_envs, continuous_actions=True,
                    max_steps=max_steps, seed=seed, device=device, n_agents=num_agents, d_lim=geometry.d_lim,
                    u_max=gains.u_max, dt=gains.dt)
-    transforms = [NeighbourGraph(geometry=geometry, positions_key=POSITION, observation_key=BIN_COUNTS)]
+    transforms = [NeighbourGraph(geometry=geometry, positions_key=POSITION, observation_key=BIN_COUNTS,
+                                 blocks=blocks)]
     if expert_labels:
         transforms.append(ExpertLabels(task="rendezvous", geometry=geometry, gains=gains, positions_key=POSITION))
     transforms.append(WaypointController(geometry=geometry, gains=gains, velocities_key=VELOCITY))
+    if "previous_action" in blocks:
+        transforms.append(PreviousAction(num_bins=geometry.num_bins))
     return TransformedEnv(base, Compose(*transforms))
 
 
+def vmas_observe(checkpoint: str | Path) -> list[str]:
+    """The observation blocks the checkpoint's policy reads (give them to
+    ``make_vmas_rendezvous(observe=...)``; ``[]`` for a policy of the bin counts alone)."""
+    from swarm_rl.io.checkpoint import POLICY_FIELDS, load, observed_blocks
+
+    return observed_blocks(load(checkpoint, require=POLICY_FIELDS))
+
+
 def vmas_policy(checkpoint: str | Path, *, geometry: BinGeometry = BinGeometry()):
-    """The checkpoint's rendezvous policy, reading the bins that ``make_vmas_rendezvous``
-    writes (with the same ``geometry``; a mismatch of bins is a clear error)."""
-    from swarm_rl.io.checkpoint import POLICY_FIELDS, build_net, check_compatible, load
+    """The checkpoint's rendezvous policy, reading what ``make_vmas_rendezvous`` writes (with
+    the same ``geometry`` and ``observe=vmas_observe(checkpoint)``; a mismatch is a clear error)."""
+    from swarm_rl.io.checkpoint import POLICY_FIELDS, build_net, check_compatible, load, observed_blocks
 
     payload = load(checkpoint, require=POLICY_FIELDS)
     p = geometry.num_bins
-    check_compatible(payload, task="rendezvous", num_bins=p, obs_dim=p, geometry=geometry)
+    obs_dim = p * (1 + len(observed_blocks(payload)))
+    check_compatible(payload, task="rendezvous", num_bins=p, obs_dim=obs_dim, geometry=geometry)
     return make_actor(build_net(payload), observation_key=BIN_COUNTS)

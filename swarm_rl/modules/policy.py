@@ -190,6 +190,10 @@ class MessagePassingModule(TensorDictModuleBase):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         observation = tensordict.get(self.observation_key)
+        if observation.shape[-1] != self.net.obs_dim:
+            raise ValueError(f"{self.observation_key!r} has {observation.shape[-1]} entries per agent but the policy "
+                             f"reads {self.net.obs_dim} (the bin counts and its observation blocks: make the env "
+                             "with the checkpoint's observe)")
         inflow = tensordict.get(keys.MESSAGE, None)
         if inflow is None:  # no primer (a plain env): the episode starts without messages
             inflow = observation.new_zeros(*observation.shape[:-1], *self.net.inflow_shape)

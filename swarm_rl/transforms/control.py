@@ -10,7 +10,7 @@ motion. The env's action spec becomes ``Categorical(P)`` per agent.
 from __future__ import annotations
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Categorical, Composite
 from torchrl.envs import Transform
 
@@ -72,3 +72,65 @@ class WaypointController(Transform):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(kp={self.kp}, kd={self.kd}, u_max={self.u_max}, P={self.num_bins})"
+
+
+class PreviousAction(Transform):
+    """Remembers each agent's last discrete action in ``("state", "previous_action")``
+    [*B, K] int64, as the package's environments do for the ``previous_action`` observation
+    block, so a :class:`~swarm_rl.transforms.NeighbourGraph` in the same ``Compose`` can
+    append that block on any env (hold, action 0, after a reset; a partial reset keeps the
+    other rows).
+
+    Its inverse reads the policy's action on the way in, so in a ``Compose`` it goes after
+    the transform that turns actions into forces (``WaypointController``), whose inverse
+    runs before its own.
+
+    Keyword Args:
+        action_key: the discrete action entry [*B, K] the policy writes.
+        num_bins: ``P``, the number of actions (for the spec).
+    """
+
+    def __init__(self, *, action_key=keys.ACTION, num_bins: int = BinGeometry().num_bins):
+        if not (isinstance(num_bins, int) and num_bins > 0):
+            raise ValueError(f"num_bins must be a positive int, got {num_bins!r}")
+        super().__init__(in_keys_inv=[action_key], out_keys_inv=[action_key])
+        self.action_key, self.num_bins = action_key, num_bins
+
+    def _agents(self, spec: Composite | None = None) -> tuple[int, ...]:
+        """``(*B, K)``, from the agents' group of the observation spec."""
+        spec = self.parent.full_observation_spec if spec is None else spec
+        return tuple(spec[keys.AGENTS].shape)
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get(self.action_key, None)
+        if action is None:
+            return tensordict
+        if action.is_floating_point():
+            raise ValueError(f"{self.action_key!r} must hold discrete actions: put PreviousAction after "
+                             "the transform that turns them into forces")
+        tensordict.set(("next", *keys.PREVIOUS_ACTION), action.long())  # the env merges it into its step
+        return tensordict
+
+    def _reset_env_preprocess(self, tensordict: TensorDictBase | None) -> TensorDictBase:
+        shape = self._agents()
+        if tensordict is None:
+            tensordict = TensorDict(batch_size=self.parent.batch_size, device=self.parent.device)
+        held = torch.zeros(shape, dtype=torch.int64, device=self.parent.device)
+        previous, reset = tensordict.get(keys.PREVIOUS_ACTION, None), tensordict.get(keys.RESET, None)
+        if previous is not None and reset is not None:  # partial reset: other rows keep theirs
+            held = torch.where(reset.reshape(*shape[:-1], 1), held, previous)
+        return tensordict.set(keys.PREVIOUS_ACTION, held)
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return tensordict_reset.set(keys.PREVIOUS_ACTION, tensordict.get(keys.PREVIOUS_ACTION))
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        shape = self._agents(observation_spec)
+        if keys.STATE not in observation_spec.keys():
+            observation_spec[keys.STATE] = Composite(shape=shape[:-1], device=observation_spec.device)
+        observation_spec[keys.PREVIOUS_ACTION] = Categorical(self.num_bins, shape=shape, dtype=torch.int64,
+                                                             device=observation_spec.device)
+        return observation_spec
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(action_key={self.action_key}, P={self.num_bins})"

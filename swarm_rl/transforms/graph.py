@@ -55,7 +55,8 @@ class NeighbourGraph(Transform):
             ``observe=blocks`` does (:mod:`swarm_rl.core.blocks`), built from the same
             (noisy, or reduced) view: ``agent_ranges`` in steps of ``block_d_lim`` (default
             the geometry's ``d_lim``: give the env's when the view is reduced), and
-            ``previous_action`` from ``("state", "previous_action")``.
+            ``previous_action`` from ``("state", "previous_action")`` (the env's own, or
+            :class:`~swarm_rl.transforms.PreviousAction`'s on an env without it).
     """
 
     def __init__(
@@ -126,6 +127,8 @@ class NeighbourGraph(Transform):
         return next_tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        if "previous_action" in self.blocks and keys.PREVIOUS_ACTION not in tensordict_reset.keys(True):
+            tensordict_reset.set(keys.PREVIOUS_ACTION, tensordict.get(keys.PREVIOUS_ACTION))  # PreviousAction's
         return self._call(tensordict_reset)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
