@@ -24,7 +24,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from swarm_rl import keys, numerics
 from swarm_rl.tasks import make_env
-from swarm_rl.evaluation.policies import load_learned_policy
+from swarm_rl.evaluation.policies import load_learned_policy, policy_observation
 from swarm_rl.modules.policy import make_primer
 
 
@@ -45,7 +45,7 @@ def main() -> None:
 
     start = time.perf_counter()
     env = make_env("rendezvous", num_agents=args.agents, batch_size=[args.batch], seed=args.seed,
-                   expert_labels=False, neighbours="sparse")
+                   expert_labels=False, neighbours="sparse", **policy_observation([args.checkpoint]))
     actor = load_learned_policy(args.checkpoint, env)
     env = TransformedEnv(env, Compose(InitTracker(), make_primer(actor.module[0].net, args.agents)))
     td = env.reset()
