@@ -1,7 +1,8 @@
 """``swarm-rl sweep``: a sweep config expands to validated runs with fixed folder names; each
 run trains exactly as ``swarm-rl train`` (on the local pool and on a Ray cluster the test
 starts on 127.0.0.1); a rerun skips finished runs and resumes interrupted ones, also after
-its Ray worker was killed; the reproduce comm sweep trains through it unchanged."""
+its Ray worker was killed; the reproduce comm sweep trains through it unchanged. On the
+same cluster, Ray collection workers train as the local ones."""
 
 from __future__ import annotations
 
@@ -225,7 +226,15 @@ def test_reproduce_trains_a_missing_member_through_the_sweep_as_before(tmp_path)
     _assert_same_weights(_weights(paths["n2_seed1"]), _weights(tmp_path / "old" / "policy.pt"))
 
 
-# ----- the Ray backend against a local cluster on 127.0.0.1 -------------------------------
+# ----- the Ray backends (sweep and collector) against one local cluster on 127.0.0.1 ----------
+
+RAY_TINY = [  # two remote collectors of 2 swarms each, a beta that decays
+    "env.num_agents=3", "env.num_envs=4",
+    "collector.prefetch=false", "collector.steps_per_batch=6", "loss.segment_length=3",
+    "model.hidden=[16,16]", "comm_size=4", "eval.interval=0", "eval.final_agents=[3]", "eval.final_trials=2",
+    "eval.baselines=[]", "logger.backend=none", "collector.workers=2", "train.iterations=3",
+    "collector.beta=1.0", "collector.beta_decay=0.5",
+]
 
 @pytest.fixture(scope="module")
 def ray_cluster():
@@ -280,3 +289,17 @@ def test_a_run_folder_written_before_a_config_field_existed_is_still_the_same_ru
     run_file.write_text(json.dumps(older))
     with pytest.raises(ValueError, match="loss.hold_weight: 1.0 here, 0.5 there"):
         state(runs[0])
+
+
+@pytest.mark.slow
+def test_ray_collection_workers_train_exactly_as_the_local_workers(ray_cluster, tmp_path):
+    import ray
+
+    remote = train(load_config([*RAY_TINY, "collector.backend=ray", f"collector.ray_address={ray_cluster}",
+                                f"logger.out_dir={tmp_path / 'ray'}"]), progress=False)
+    assert ray.is_initialized()  # the run leaves the cluster it joined running
+    local = train(load_config([*RAY_TINY, f"logger.out_dir={tmp_path / 'local'}"]), progress=False)
+    assert [m["collect/beta"] for m in remote["history"]] == [1.0, 0.5, 0.25]
+    assert [m["train/loss"] for m in remote["history"]] == [m["train/loss"] for m in local["history"]]
+    for x, y in zip(remote["net"].state_dict().values(), local["net"].state_dict().values(), strict=True):
+        assert torch.equal(x, y)
