@@ -17,7 +17,7 @@ import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from swarm_rl import keys
-from swarm_rl.evaluation.policies import resolve_policy
+from swarm_rl.evaluation.policies import policy_observation, resolve_policy
 from swarm_rl.reproduce.common import (
     BEATS_RULE,
     Settings,
@@ -46,7 +46,8 @@ SECTOR = math.pi / 4  # "points to the goal": within 45 degrees, chance 1/4
 def inflow_samples(path: Path, *, num_agents: int, swarms: int, steps: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
     """The summed inflow ``c`` [N, n] of every uninformed, not yet arrived agent at every step
     of ``swarms`` episodes of the policy in ``path``, and the goal's direction from it [N]."""
-    env = make_env(TASK, num_agents=num_agents, batch_size=[swarms], seed=seed, expert_labels=False)
+    env = make_env(TASK, num_agents=num_agents, batch_size=[swarms], seed=seed, expert_labels=False,
+                   **policy_observation([str(path)]))
     policy = resolve_policy(str(path), env)
     inflows, angles = [], []
     td = env.reset()
