@@ -254,3 +254,9 @@ def test_labelled_policies_name_the_observation_blocks_their_files_read(tmp_path
     assert policies.observation("wrapped") == policies.observation("mine") and policies.observation("expert") == {}
     rows = evaluate_labelled(task="rendezvous", policies={"mine": path}, trials_per_k={4: 2}, seed=0, progress=False)
     assert rows[0]["policy"] == "mine" and rows[0]["trials"] == 2
+
+
+def test_the_scaling_claims_name_the_sizes_the_policy_was_trained_on():
+    assert performance.training_sizes({"env": {"num_agents": 10}}) == [10]
+    assert performance.training_sizes({"env": {"num_agents": 10, "mix": [{"num_agents": 50}, {"start": "ring"}]}}) == [10, 50]
+    assert performance.training_sizes({}) == []

@@ -69,6 +69,14 @@ def _poor(r: dict, expert: dict) -> bool:
     return r["convergence_rate"] < 90 or not r["mean_time"] <= 1.25 * expert["mean_time"]
 
 
+def training_sizes(config: dict) -> list[int]:
+    """The swarm sizes K a policy file's training config collected (``env.num_agents`` and
+    those of ``env.mix``), ascending."""
+    env = config.get("env") or {}
+    sizes = {env.get("num_agents"), *(entry.get("num_agents") for entry in env.get("mix") or [])}
+    return sorted(k for k in sizes if isinstance(k, int))
+
+
 def claims(data: dict) -> list[dict]:
     rows, fig = data["rows"], data["figures"][0]
     ks = sorted({r["num_agents"] for r in rows})
@@ -80,6 +88,8 @@ def claims(data: dict) -> list[dict]:
     drop = first["convergence_rate"] - last["convergence_rate"]
     upto100 = [cell(rows, "learned_n25", k) for k in ks if k <= 100]
     crs = ", ".join(f"K={k}: {cell(rows, 'learned_n25', k)['convergence_rate']:.0f}%" for k in ks)
+    sizes = training_sizes(data["checkpoints"][0].get("config") or {})
+    trained = f"; this n = 25 policy was trained on K = {sizes}" if sizes else ""
     return [
         {"claim": "The learned policy with communication outperforms the circumcenter law for every K tested.",
          "verdict": "holds" if len(better) == len(ks) else "partly" if 2 * len(better) >= len(ks) else "does not hold",
@@ -91,10 +101,11 @@ def claims(data: dict) -> list[dict]:
                      + ", ".join(f"{cell(rows, 'learned_n0', k)['convergence_rate']:.0f}%" for k in ks), "figure": fig},
         {"claim": "The convergence rate drops for large K not seen in training (trained on K = 10).",
          "verdict": "holds" if drop >= 20 and last["cr_hi"] < first["cr_lo"] else "partly" if drop > 0 else "does not hold",
-         "evidence": f"learned n = 25 CR {crs} (drop {drop:.0f} points from K = {ks[0]} to K = {ks[-1]})", "figure": fig},
+         "evidence": f"learned n = 25 CR {crs} (drop {drop:.0f} points from K = {ks[0]} to K = {ks[-1]}){trained}",
+         "figure": fig},
         {"claim": "Reasonable scalability: trained with 10 agents, effective on up to 100.",
          "verdict": "holds" if all(r["convergence_rate"] >= 90 for r in upto100)
                     else "partly" if upto100[-1]["convergence_rate"] >= 50 else "does not hold",
-         "evidence": f"learned n = 25 CR {crs} (holds: >= 90% at every K <= 100; partly: >= 50% at the largest K <= 100)",
-         "figure": fig},
+         "evidence": f"learned n = 25 CR {crs} (holds: >= 90% at every K <= 100; partly: >= 50% at the largest K <= 100)"
+                     f"{trained}", "figure": fig},
     ]
