@@ -1,9 +1,14 @@
-"""Independent jobs on every core: a process pool whose results come back in input order.
+"""Worker processes: how the package starts them, and a pool whose results come back in
+input order.
 
-The pool starts its processes with ``spawn`` (a fresh interpreter each: no torch state,
-threads or open files inherited by ``fork``); each process inherits the environment (so
-the kernel choices of :mod:`swarm_rl.numerics`) and runs torch with ``threads`` threads,
-as the caller does, so a job computes there exactly what it computes here.
+Every worker process (an evaluation pool's, a collector's) starts from a *forkserver*
+where the platform has one: a clean server process, started once, that has imported
+torch and the package, forks each worker. A worker inherits none of the caller's torch
+state, threads or open files (as with ``spawn``) and starts in a fraction of a second
+instead of importing everything again. Where there is no forkserver, ``spawn``. Each
+process inherits the environment (so the kernel choices of :mod:`swarm_rl.numerics`) and
+runs torch with ``threads`` threads, as the caller does, so a job computes there exactly
+what it computes here.
 """
 
 from __future__ import annotations
@@ -12,6 +17,23 @@ import multiprocessing
 import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+
+
+PRELOAD = ["swarm_rl.trainers.collect", "swarm_rl.evaluation.evaluate"]  # what the forkserver imports once
+
+
+def start_method() -> str:
+    """The start method of the package's worker processes, made the global one so that
+    torchrl's collectors and batched envs (which follow it) start theirs the same way:
+    ``forkserver`` (its server importing :data:`PRELOAD` once) in place of ``spawn`` (which
+    torchrl sets when it is imported) or of no method, where the platform has it; a
+    ``fork`` or ``forkserver`` set before is kept."""
+    current = multiprocessing.get_start_method(allow_none=True)
+    if current not in (None, "spawn") or "forkserver" not in multiprocessing.get_all_start_methods():
+        return current or "spawn"
+    multiprocessing.set_forkserver_preload(PRELOAD)
+    multiprocessing.set_start_method("forkserver", force=True)
+    return "forkserver"
 
 
 def available_cpus() -> int:
@@ -27,8 +49,8 @@ POOL_MIN_WORK = 1000  # work units (the caller's own) below which "auto" stays i
 
 def worker_count(value: int | str, *, work: int | None = None) -> int:
     """A ``workers`` option: an integer is itself; ``"auto"`` is every available core, or 1
-    when the caller's estimate of the ``work`` is below :data:`POOL_MIN_WORK` (spawned
-    processes take seconds to start, longer than small jobs run)."""
+    when the caller's estimate of the ``work`` is below :data:`POOL_MIN_WORK` (the first
+    worker process takes seconds to start, longer than small jobs run)."""
     if value != "auto":
         return value
     return 1 if work is not None and work < POOL_MIN_WORK else available_cpus()
@@ -57,7 +79,7 @@ def ordered_map(fn: Callable, items: Sequence, *, workers: int, threads: int = 1
         return results
     order = sorted(range(len(items)), key=lambda i: -cost(items[i])) if cost else range(len(items))
     results: list = [None] * len(items)
-    context = multiprocessing.get_context("spawn")
+    context = multiprocessing.get_context(start_method())
     with ProcessPoolExecutor(max_workers=min(workers, len(items)), mp_context=context,
                              initializer=_init_worker, initargs=(threads,)) as pool:
         futures = {pool.submit(fn, items[i]): i for i in order}

@@ -244,3 +244,30 @@ def test_a_bad_hold_window_is_refused_before_any_worker_starts():
     with pytest.raises(ValueError, match="hold_steps must be an integer >= 0"):
         evaluate(task="rendezvous", policies=["centralized", "circumcenter"], agents=[3], trials=1, hold_steps=-1,
                  workers=2, progress=False)
+
+
+def _parent_pid(_item) -> int:
+    import os
+
+    return os.getppid()
+
+
+def test_worker_processes_start_from_a_forkserver_unless_the_user_chose_fork():
+    """torchrl sets ``spawn`` when imported; the package's workers (and torchrl's, which
+    follow the global method) then start from a forkserver, not from this process, while a
+    ``fork`` set by the user stays."""
+    import multiprocessing
+    import os
+
+    from swarm_rl.parallel import ordered_map, start_method
+
+    previous = multiprocessing.get_start_method(allow_none=True)
+    try:
+        multiprocessing.set_start_method("spawn", force=True)
+        assert start_method() == "forkserver" == multiprocessing.get_start_method()
+        parents = ordered_map(_parent_pid, [0, 1], workers=2)
+        assert os.getpid() not in parents  # forked by the server, not by this process
+        multiprocessing.set_start_method("fork", force=True)
+        assert start_method() == "fork"
+    finally:
+        multiprocessing.set_start_method(previous, force=True)

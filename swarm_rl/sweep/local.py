@@ -27,8 +27,9 @@ def _start_process() -> None:
 
 def run_local(runs: list[Run], *, jobs: int) -> Iterator[tuple[Run, dict | None, str | None]]:
     """``(run, completion marker, None)`` or ``(run, None, error)`` for each run, as they end,
-    from ``jobs`` processes (started with spawn: nothing of this process's torch state is
-    inherited)."""
+    from ``jobs`` processes, started with spawn: each run is a fresh interpreter that pins
+    its kernels before torch runs any (as ``swarm-rl train`` does), whatever this process
+    imported; a run lasts minutes, so the seconds a spawn takes do not matter here."""
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=min(jobs, len(runs)), mp_context=context, initializer=_start_process) as pool:
         futures = {pool.submit(train_run, run): run for run in runs}

@@ -42,7 +42,7 @@ from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from swarm_rl.tasks import make_env
 from swarm_rl.modules.policy import message_primer
-from swarm_rl.parallel import available_cpus
+from swarm_rl.parallel import available_cpus, start_method
 
 BACKENDS = ("local", "ray")
 EXPLORATIONS = {"random": ExplorationType.RANDOM, "deterministic": ExplorationType.DETERMINISTIC}
@@ -236,6 +236,7 @@ def make_collection(
     if backend == "ray":
         collector = _ray_collector(makers, policy, steps=steps, ray_address=ray_address, common=common)
         return Collection(collector, seed=seed, threads=threads, reseed=True, stacked=True, policy=policy)
+    start_method()  # torchrl starts its workers with the global start method
     collector = MultiSyncCollector(
         makers, policy, frames_per_batch=[n * steps for n in shares], cat_results=0, use_buffers=True,
         num_threads=threads, num_sub_threads=1, auto_register_policy_transforms=False,
