@@ -3,7 +3,7 @@
     python benchmarks/cores.py                      # both commands
     python benchmarks/cores.py --only train --batches 100
 
-``train``: the default training for ``--batches`` batches, three ways: one process
+``train``: the default training's first phase for ``--batches`` batches, three ways: one process
 (``collector.prefetch=false``, the in-process collector), the default (``prefetch`` with
 one collection worker: collection and update at once on two cores) and ``prefetch`` with
 two collection workers. Its throughput is batches per second of training (the run's own
@@ -31,8 +31,7 @@ from pathlib import Path
 import results_file
 
 ROOT = Path(__file__).resolve().parents[1]
-POLICIES = ("centralized,circumcenter,checkpoints/rendezvous_n25.pt,checkpoints/rendezvous_n25_nohold.pt,"
-            "checkpoints/rendezvous_n25_disc.pt,checkpoints/rendezvous_n0.pt")
+POLICIES = "centralized,circumcenter,checkpoints/rendezvous_n25.pt,checkpoints/rendezvous_n0.pt"  # one observation
 TRAIN_SETUPS = {  # label -> overrides
     "one process": ["collector.prefetch=false", "collector.workers=1"],
     "prefetch, 1 worker (default)": ["collector.prefetch=true", "collector.workers=1"],
@@ -61,7 +60,7 @@ def training_seconds(out: Path) -> float:
 
 def train(batches: int, tmp: Path) -> list[dict]:
     cli = [sys.executable, "-m", "swarm_rl.cli", "train", "--no-progress", f"train.iterations={batches}",
-           "eval.final_agents=[10]", "eval.baselines=[]", "eval.interval=0"]
+           "curriculum=[]", "eval.final_agents=[10]", "eval.baselines=[]", "eval.interval=0"]  # the first phase
     print("| train setup | batches | wall s | CPU s | batches / s | throughput ratio | load before |")
     print("|---|---:|---:|---:|---:|---:|---:|")
     base, rows = None, []
