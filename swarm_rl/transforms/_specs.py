@@ -29,3 +29,11 @@ def finite(tensor: torch.Tensor, key) -> torch.Tensor:
     if not torch.isfinite(tensor).all():
         raise ValueError(f"{key!r} contains NaN or inf")
     return tensor
+
+
+def keep_unreset(fresh: torch.Tensor, previous: torch.Tensor | None, reset: torch.Tensor | None) -> torch.Tensor:
+    """A per-agent entry [*B, K] after a reset: ``fresh`` in the rows being reset, ``previous``
+    in the others (a partial reset, ``reset`` [*B, 1] bool); ``fresh`` when either is missing."""
+    if previous is None or reset is None:
+        return fresh
+    return torch.where(reset.reshape(*fresh.shape[:-1], 1), fresh, previous)

@@ -17,6 +17,7 @@ from torchrl.envs import Transform
 from swarm_rl import keys
 from swarm_rl.core.dynamics import clip_norm, pd_control
 from swarm_rl.core.records import BinGeometry, Gains
+from swarm_rl.transforms._specs import keep_unreset
 
 
 class WaypointController(Transform):
@@ -116,10 +117,8 @@ class PreviousAction(Transform):
         if tensordict is None:
             tensordict = TensorDict(batch_size=self.parent.batch_size, device=self.parent.device)
         held = torch.zeros(shape, dtype=torch.int64, device=self.parent.device)
-        previous, reset = tensordict.get(keys.PREVIOUS_ACTION, None), tensordict.get(keys.RESET, None)
-        if previous is not None and reset is not None:  # partial reset: other rows keep theirs
-            held = torch.where(reset.reshape(*shape[:-1], 1), held, previous)
-        return tensordict.set(keys.PREVIOUS_ACTION, held)
+        return tensordict.set(keys.PREVIOUS_ACTION, keep_unreset(held, tensordict.get(keys.PREVIOUS_ACTION, None),
+                                                                 tensordict.get(keys.RESET, None)))
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         return tensordict_reset.set(keys.PREVIOUS_ACTION, tensordict.get(keys.PREVIOUS_ACTION))

@@ -26,6 +26,7 @@ from swarm_rl import keys
 from swarm_rl.modules.channel import MessageChannel
 from swarm_rl.options import parse_pairs
 from swarm_rl.tasks import get_task
+from swarm_rl.transforms._specs import keep_unreset
 from swarm_rl.transforms.graph import NeighbourGraph
 
 NEVER = torch.iinfo(torch.int64).max  # failure step of an agent that never fails
@@ -85,10 +86,8 @@ class AgentFailure(Transform):
             tensordict = TensorDict(batch_size=self.parent.batch_size, device=self.parent.device)
         fresh = failure_steps(shape, fraction=self.fraction, at_step=self.at_step,
                               generator=self.generator).to(tensordict.device)
-        previous, reset = tensordict.get(keys.FAILURE_STEP, None), tensordict.get(keys.RESET, None)
-        if previous is not None and reset is not None:  # partial reset: other rows keep theirs
-            fresh = torch.where(reset.reshape(*shape[:-1], 1), fresh, previous)
-        tensordict.set(keys.FAILURE_STEP, fresh)
+        tensordict.set(keys.FAILURE_STEP, keep_unreset(fresh, tensordict.get(keys.FAILURE_STEP, None),
+                                                      tensordict.get(keys.RESET, None)))
         return tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:

@@ -30,9 +30,10 @@ from swarm_rl.core.geometry import (
     visibility,
     visible_bins,
 )
-from swarm_rl.core.blocks import BLOCKS, RANGE_STEPS, make_blocks
+from swarm_rl.core.blocks import RANGE_STEPS, make_blocks
 from swarm_rl.core.neighbours import neighbour_view
 from swarm_rl.core.records import BinGeometry
+from swarm_rl.envs.checks import observation_blocks
 from swarm_rl.transforms._specs import agent_count, finite, set_agent_entry
 
 
@@ -80,9 +81,7 @@ class NeighbourGraph(Transform):
         self.sparse = neighbours == "sparse"
         if self.sparse and noise > 0:
             raise ValueError("noise (observation noise) needs neighbours='dense'")
-        self.blocks = tuple(blocks)
-        if len(set(self.blocks)) != len(self.blocks) or not set(self.blocks) <= set(BLOCKS):
-            raise ValueError(f"blocks must be distinct names among {', '.join(BLOCKS)}, got {list(blocks)}")
+        self.blocks = observation_blocks(blocks)
         out_keys = [observation_key, keys.NEIGHBOURS if self.sparse else keys.ADJACENCY, keys.NEIGHBOUR_BINS]
         if noise > 0:
             out_keys.append(keys.RELATIVE_POSITIONS)
