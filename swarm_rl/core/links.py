@@ -68,19 +68,30 @@ def _motion(velocity: torch.Tensor, centres: torch.Tensor, *, dt: float, kp: flo
     return s1, b1, s_hold, braking_points(zero, velocity, dt=dt, kd=kd)
 
 
-def _link_excess(own, other, offset: torch.Tensor, d_lim: float):
+def _protected(b0, b_j: torch.Tensor, d_lim: float) -> torch.Tensor:
+    """Whether each link is protected [*E]: the agent's braking point ``b0`` and its
+    neighbour's ``b_j`` (in the agent's frame) lie within ``d_lim``."""
+    return squared_norm(b0 - b_j) <= d_lim * d_lim
+
+
+def _link_reach(own, s_hold_j: torch.Tensor, b_j: torch.Tensor, offset: torch.Tensor) -> torch.Tensor:
     """For links from an agent (``own``: :func:`_motion` of it, broadcast to the links) to
-    neighbours at ``offset`` [*E, 2] (``other``: their :func:`_motion`): whether each link
-    is protected [*E] and how far each action takes the agent beyond its half of the link
-    [*E, P] (allowed where <= 0)."""
+    neighbours at ``offset`` [*E, 2] whose next position under "hold" is ``s_hold_j`` and
+    whose braking point is ``b_j`` (both relative to the neighbour and to the agent): the
+    squared distance [*E, P] from each action's next position and next braking point to the
+    link's two midpoints, the larger of the two. The action keeps the link where its square
+    root is at most ``d_lim / 2`` (:func:`_allowed`)."""
     s1, b1, s_hold, b0 = own
-    _, _, s_hold_j, b0_j = other
-    b_j = offset + b0_j
-    protected = squared_norm(b0 - b_j) <= d_lim * d_lim
     mid_s = 0.5 * (s_hold + (offset + s_hold_j))  # [*E, 2]
     mid_b = 0.5 * (b0 + b_j)
-    excess = torch.maximum(safe_norm(s1 - mid_s.unsqueeze(-2)), safe_norm(b1 - mid_b.unsqueeze(-2))) - 0.5 * d_lim
-    return protected, excess
+    return torch.maximum(squared_norm(s1 - mid_s.unsqueeze(-2)), squared_norm(b1 - mid_b.unsqueeze(-2)))
+
+
+def _allowed(worst: torch.Tensor, centres: torch.Tensor, d_lim: float, tol: float) -> torch.Tensor:
+    """The actions whose largest link reach ``worst`` [*N, P] (0 without protected links)
+    stays within ``d_lim / 2`` (to ``tol``), and "hold" always. The square root of the
+    largest squared reach is the largest reach, bit for bit (the root is monotone)."""
+    return (worst.sqrt() - 0.5 * d_lim <= tol) | (safe_norm(centres) == 0)
 
 
 def link_keeping_actions(
@@ -106,14 +117,17 @@ def link_keeping_actions(
     batch, k, p = positions.shape[:-2], positions.shape[-2], centres.shape[0]
     s = positions.reshape(-1, 2)
     offsets = centres.to(s.dtype).to(s.device)
-    motion = _motion(velocities.reshape(-1, 2), offsets, dt=dt, kp=kp, kd=kd, u_max=u_max)
+    s1, b1, s_hold, b0 = _motion(velocities.reshape(-1, 2), offsets, dt=dt, kp=kp, kd=kd, u_max=u_max)
     i, j = graph_pairs(graph)
-    protected, excess = _link_excess([m[i] for m in motion], [m[j] for m in motion], s[j] - s[i], d_lim)
-    i, excess = i[protected], excess[protected]
-    worst = torch.full((s.shape[0], p), -torch.inf, dtype=s.dtype, device=s.device)
-    worst.scatter_reduce_(0, i.unsqueeze(-1).expand_as(excess), excess, "amax")
-    allowed = (worst <= tol) | (safe_norm(offsets) == 0)
-    return allowed.reshape(*batch, k, p)
+    offset = s.index_select(0, j) - s.index_select(0, i)
+    b_j = offset + b0.index_select(0, j)
+    keep = _protected(b0.index_select(0, i), b_j, d_lim).nonzero().squeeze(-1)  # only protected links constrain
+    i, j, offset, b_j = (t.index_select(0, keep) for t in (i, j, offset, b_j))
+    reach = _link_reach([m.index_select(0, i) for m in (s1, b1, s_hold, b0)], s_hold.index_select(0, j), b_j,
+                        offset)  # [E, P]
+    worst = torch.zeros(s.shape[0], p, dtype=s.dtype, device=s.device)
+    worst.scatter_reduce_(0, i.unsqueeze(-1).expand_as(reach), reach, "amax")
+    return _allowed(worst, offsets, d_lim, tol).reshape(*batch, k, p)
 
 
 def agent_link_keeping_actions(
@@ -139,13 +153,14 @@ def agent_link_keeping_actions(
     """
     centres = centres.to(velocity)
     s1, b1, s_hold, b0 = _motion(velocity, centres, dt=dt, kp=kp, kd=kd, u_max=u_max)
+    _, _, s_hold_j, b0_j = _motion(velocities, centres, dt=dt, kp=kp, kd=kd, u_max=u_max)
+    b_j = offsets + b0_j
     own = (s1.unsqueeze(-3), b1.unsqueeze(-3), s_hold.unsqueeze(-2), b0.unsqueeze(-2))  # one row per link
-    other = _motion(velocities, centres, dt=dt, kp=kp, kd=kd, u_max=u_max)
-    protected, excess = _link_excess(own, other, offsets, d_lim)  # [*N, D], [*N, D, P]
-    excess = excess.masked_fill(~(seen & protected).unsqueeze(-1), -torch.inf)
-    none = excess.new_full((*excess.shape[:-2], 1, excess.shape[-1]), -torch.inf)  # D = 0: nothing to keep
-    worst = torch.cat([none, excess], dim=-2).amax(-2)  # [*N, P]
-    return (worst <= tol) | (safe_norm(centres) == 0)
+    keep = seen & _protected(own[3], b_j, d_lim)  # [*N, D]
+    reach = _link_reach(own, s_hold_j, b_j, offsets).masked_fill(~keep.unsqueeze(-1), 0.0)  # [*N, D, P]
+    none = reach.new_zeros((*reach.shape[:-2], 1, reach.shape[-1]))  # D = 0: nothing to keep
+    worst = torch.cat([none, reach], dim=-2).amax(-2)  # [*N, P]
+    return _allowed(worst, centres, d_lim, tol)
 
 
 def nearest_allowed(action: torch.Tensor, allowed: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
