@@ -113,7 +113,9 @@ def route(
     sent = q < p  # j sees i too (always, for a symmetric graph)
     if delivered is not None:
         sent &= delivered.reshape(-1).index_select(0, edges)
-    b_i, j, b, p_ij, q = b_i[sent], j[sent], b[sent], p_ij[sent], q[sent]
+    if not bool(sent.all()):  # a link one way only, or a message lost: drop it
+        kept = sent.nonzero().squeeze(-1)
+        b_i, j, b, p_ij, q = (t.index_select(0, kept) for t in (b_i, j, b, p_ij, q))
     slot = b_i * p + p_ij  # flat (b, i, p): where i files it
     messages = out.index_select(0, ((b * k + j) * p + q))  # [E, n]
     if corrupt is not None:
