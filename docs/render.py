@@ -1,6 +1,7 @@
 """Render the measured figures of the docs from their results files.
 
-    python docs/render.py              rewrite every marked block of README.md and docs/*.md
+    python docs/render.py              rewrite every marked block of README.md, docs/*.md and
+                                       the results folders' README.md files
     python docs/render.py --check      exit 1, naming each block that differs from its file
     python docs/render.py FILE.md ...  only these Markdown files
 
@@ -58,7 +59,8 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-DOCS = ("README.md", "docs/*.md")
+DOCS = ("README.md", "docs/*.md")  # the user docs
+NOTES = ("docs/results/**/README.md",)  # what each results folder holds, and how it was made
 CELL = "{convergence_rate:.0f} / {mean_time:.1f}"
 RESULTS = re.compile(r"<!-- results: (?P<spec>.*?) -->\n(?P<body>.*?)<!-- /results -->", re.S)
 FIGURE = re.compile(r"<!-- figure: (?P<spec>.*?) -->(?P<body>[^<]*)<!-- /figure -->", re.S)
@@ -323,8 +325,10 @@ def _difference(old: str, new: str) -> str:
     return f"the doc has {quote(had)}, the file gives {quote(got)}"
 
 
-def docs(root: Path = ROOT) -> list[Path]:
-    return sorted(p for pattern in DOCS for p in root.glob(pattern))
+def docs(root: Path = ROOT, *, notes: bool = True) -> list[Path]:
+    """The Markdown files whose markers this script renders: the user docs, and with
+    ``notes`` the results folders' READMEs."""
+    return sorted(p for pattern in DOCS + (NOTES if notes else ()) for p in root.glob(pattern))
 
 
 def main(argv: list[str]) -> int:

@@ -99,7 +99,7 @@ def _cited(root: Path) -> tuple[set[str], set[str]]:
     """The folders under docs/results that README.md and docs/*.md cite, directly or through a
     cited folder's README.md or report.md; and every folder there."""
     folders = {p.name for p in (root / "docs" / "results").iterdir() if p.is_dir()}
-    texts = [p.read_text() for p in render.docs(root)]
+    texts = [p.read_text() for p in render.docs(root, notes=False)]
     cited: set[str] = set()
     while True:
         new = {f for f in folders - cited if any(re.search(rf"(results/|\.\./){re.escape(f)}(?!\w)", t) for t in texts)}
@@ -111,7 +111,7 @@ def _cited(root: Path) -> tuple[set[str], set[str]]:
 
 
 def _unnamed_checkpoints(root: Path) -> set[str]:
-    text = "\n".join(p.read_text() for p in render.docs(root))
+    text = "\n".join(p.read_text() for p in render.docs(root, notes=False))
     return {p.name for p in (root / "checkpoints").glob("*.pt") if not re.search(rf"(?<!\w){re.escape(p.name)}", text)}
 
 

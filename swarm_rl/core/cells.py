@@ -162,4 +162,4 @@ def cover_counts(pairs: Pairs, radius: float, num_points: int) -> torch.Tensor:
 def within(pairs: Pairs, radius: float) -> Pairs:
     """The pairs at most ``radius`` apart (the dense visibility test, on an edge list)."""
     keep = pairs.sq <= radius * radius
-    return Pairs(*(t[keep] for t in pairs))
+    return pairs if bool(keep.all()) else Pairs(*(t[keep] for t in pairs))

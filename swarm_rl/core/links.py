@@ -52,8 +52,9 @@ def graph_pairs(graph: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return list_pairs(graph)  # lists never hold the agent itself
     k = graph.shape[-2]
     n, i, j = graph.reshape(-1, k, graph.shape[-1]).nonzero(as_tuple=True)
-    keep = i != j
-    return (n * k + i)[keep], (n * k + j)[keep]
+    row, col = n * k + i, n * k + j
+    keep = i != j  # an adjacency may mark the agent itself
+    return (row, col) if bool(keep.all()) else (row[keep], col[keep])
 
 
 def _motion(velocity: torch.Tensor, centres: torch.Tensor, *, dt: float, kp: float, kd: float, u_max: float):
