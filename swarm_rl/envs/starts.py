@@ -11,16 +11,9 @@ Gaussian cut at ``1.5 sigma`` (support ``1.11 R``), 1.36 times the disc's densit
 centre and 0.44 times at its rim. A wider cut makes the rim sparser still, and rim agents
 out of everyone's sight disconnect the start.
 
-Share of draws whose visibility graph (``d_lim = 1``, ``disc_radius = 1``) is connected
-(400 draws each; 200 at K = 200). The env keeps only connected starts, so its rejection
-sampling needs about the inverse in rounds, and its starts are these shapes conditioned
-on being connected:
-
-    K        disc square rectangle line ring blob cross dumbbell mixed
-    10       0.96  0.93   0.59     0.10 0.51 0.93  0.81   0.17    0.63
-    50       0.92  0.84   0.65     0.21 0.63 0.71  0.63   0.25    0.62
-    100      0.83  0.80   0.66     0.31 0.69 0.44  0.61   0.32    0.57
-    200      0.82  0.74   0.68     0.40 0.69 0.22  0.56   0.46    0.64
+The env keeps only connected starts (rejection sampling), so its starts are these shapes
+conditioned on being connected; how often each family draws connected is measured by
+``benchmarks/start_connectivity.py`` (docs/guide.md).
 
 The shapes without rotational symmetry are turned by an angle uniform in ``[0, 2 pi)`` per
 swarm, since the agents' bins are fixed in the world frame.
