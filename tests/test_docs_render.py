@@ -25,6 +25,14 @@ def test_every_doc_equals_its_results_files():
     assert not problems, "run `python docs/render.py`:\n" + "\n".join(problems)
 
 
+def test_the_results_folders_notes_are_rendered_too():
+    """The check covers each results folder's README (the user docs alone are what cites)."""
+    notes = set(render.docs(ROOT)) - set(render.docs(ROOT, notes=False))
+    assert ROOT / "docs" / "results" / "wrapper_shares" / "README.md" in notes
+    assert all(p.relative_to(ROOT).parts[:2] == ("docs", "results") for p in notes)
+    assert any(render.RESULTS.search(p.read_text()) for p in notes)
+
+
 def test_the_docs_hold_rendered_blocks():
     """The check is not vacuous: the README and the guide quote figures through markers."""
     for name in ("README.md", "docs/guide.md", "docs/experiments.md"):

@@ -173,6 +173,8 @@ def test_neighbour_lists_give_the_adjacency_answer():
     sparse = link_keeping_actions(positions, velocities, lists, centres, **PARAMS)
     assert torch.equal(dense, sparse)
     assert not dense.all()  # some action is refused somewhere: the comparison means something
+    with_self = adjacency | torch.eye(15, dtype=torch.bool)  # an adjacency that marks each agent itself
+    assert torch.equal(link_keeping_actions(positions, velocities, with_self, centres, **PARAMS), dense)
 
 
 @pytest.mark.slow
