@@ -22,11 +22,10 @@ from swarm_rl.envs.starts import START_OPTIONS, sample_start
 from swarm_rl.tasks import make_env
 
 
-def connected_share(start: str, k: int, draws: int, seed: int) -> float:
-    env = make_env("rendezvous", num_agents=k, batch_size=[1], seed=seed)
+def connected_share(start: str, k: int, draws: int, seed: int, *, radius: float, d_lim: float) -> float:
     generator = torch.Generator().manual_seed(seed)
-    positions = sample_start(start, (draws, k), env.disc_radius_for(k), generator, "cpu")
-    adjacency = visibility(pairwise_squared_distances(positions), env.d_lim, exclude_self=True)
+    positions = sample_start(start, (draws, k), radius, generator, "cpu")
+    adjacency = visibility(pairwise_squared_distances(positions), d_lim, exclude_self=True)
     return is_connected(adjacency).float().mean().item()
 
 
@@ -47,7 +46,9 @@ def main() -> None:
     print("| K | " + " | ".join(START_OPTIONS) + " |")
     print("|---:|" + "---:|" * len(START_OPTIONS))
     for k in agents:
-        shares = {start: connected_share(start, k, args.draws, args.seed) for start in START_OPTIONS}
+        env = make_env("rendezvous", num_agents=k, batch_size=[1], seed=args.seed)  # its radius and d_lim
+        shares = {start: connected_share(start, k, args.draws, args.seed, radius=env.disc_radius_for(k),
+                                         d_lim=env.d_lim) for start in START_OPTIONS}
         rows += [{"K": k, "start": start, "share": share, "draws": args.draws} for start, share in shares.items()]
         print(f"| {k} | " + " | ".join(f"{shares[s]:.2f}" for s in START_OPTIONS) + " |", flush=True)
     results_file.write(args.json, rows, about, seed=args.seed)

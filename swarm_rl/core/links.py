@@ -57,16 +57,22 @@ def graph_pairs(graph: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return (row, col) if bool(keep.all()) else (row[keep], col[keep])
 
 
+def _hold_motion(velocity: torch.Tensor, *, dt: float, kp: float, kd: float, u_max: float):
+    """Displacements from an agent's own position under "hold", velocity [*N, 2] -> its next
+    position [*N, 2] and its braking point now [*N, 2] (all a neighbour's motion that a
+    link's test needs)."""
+    zero = torch.zeros_like(velocity)
+    s_hold, _ = double_integrator(zero, velocity, clip_norm(pd_control(zero, velocity, kp=kp, kd=kd), u_max), dt=dt)
+    return s_hold, braking_points(zero, velocity, dt=dt, kd=kd)
+
+
 def _motion(velocity: torch.Tensor, centres: torch.Tensor, *, dt: float, kp: float, kd: float, u_max: float):
     """Displacements from an agent's own position, velocity [*N, 2] -> under each action
-    (next position [*N, P, 2], next braking point [*N, P, 2]) and under "hold" (next
-    position [*N, 2]), and the braking point now [*N, 2]."""
+    (next position [*N, P, 2], next braking point [*N, P, 2]) and :func:`_hold_motion`."""
     zero = torch.zeros_like(velocity)
     force = clip_norm(pd_control(centres, velocity.unsqueeze(-2), kp=kp, kd=kd), u_max)  # [*N, P, 2]
     s1, v1 = double_integrator(zero.unsqueeze(-2), velocity.unsqueeze(-2), force, dt=dt)
-    b1 = braking_points(s1, v1, dt=dt, kd=kd)
-    s_hold, _ = double_integrator(zero, velocity, clip_norm(pd_control(zero, velocity, kp=kp, kd=kd), u_max), dt=dt)
-    return s1, b1, s_hold, braking_points(zero, velocity, dt=dt, kd=kd)
+    return s1, braking_points(s1, v1, dt=dt, kd=kd), *_hold_motion(velocity, dt=dt, kp=kp, kd=kd, u_max=u_max)
 
 
 def _protected(b0, b_j: torch.Tensor, d_lim: float) -> torch.Tensor:
@@ -77,8 +83,8 @@ def _protected(b0, b_j: torch.Tensor, d_lim: float) -> torch.Tensor:
 
 def _link_reach(own, s_hold_j: torch.Tensor, b_j: torch.Tensor, offset: torch.Tensor) -> torch.Tensor:
     """For links from an agent (``own``: :func:`_motion` of it, broadcast to the links) to
-    neighbours at ``offset`` [*E, 2] whose next position under "hold" is ``s_hold_j`` and
-    whose braking point is ``b_j`` (both relative to the neighbour and to the agent): the
+    neighbours at ``offset`` [*E, 2], whose next position under "hold" is ``s_hold_j`` (from
+    the neighbour's own position) and whose braking point is ``b_j`` (in the agent's frame): the
     squared distance [*E, P] from each action's next position and next braking point to the
     link's two midpoints, the larger of the two. The action keeps the link where its square
     root is at most ``d_lim / 2`` (:func:`_allowed`)."""
@@ -154,7 +160,7 @@ def agent_link_keeping_actions(
     """
     centres = centres.to(velocity)
     s1, b1, s_hold, b0 = _motion(velocity, centres, dt=dt, kp=kp, kd=kd, u_max=u_max)
-    _, _, s_hold_j, b0_j = _motion(velocities, centres, dt=dt, kp=kp, kd=kd, u_max=u_max)
+    s_hold_j, b0_j = _hold_motion(velocities, dt=dt, kp=kp, kd=kd, u_max=u_max)
     b_j = offsets + b0_j
     own = (s1.unsqueeze(-3), b1.unsqueeze(-3), s_hold.unsqueeze(-2), b0.unsqueeze(-2))  # one row per link
     keep = seen & _protected(own[3], b_j, d_lim)  # [*N, D]
