@@ -6,18 +6,19 @@
 #   large swarm have (0 gives the paper's disc; evaluation always starts from the disc).
 # - env.goal_hold: 20 runs a training episode until the swarm has stayed met 20 more steps,
 #   so the policy also imitates the expert on a met swarm and learns to stay there.
-# - 100 swarms a step (env.num_envs) in fewer, larger batches (150 of 48 steps, 16 updates
-#   of 64 segments each): a step of 100 swarms costs little more than one of 10, and
+# - 100 swarms a step (env.num_envs) in few, large batches (75 of 48 steps, 32 updates of
+#   64 segments each): a step of 100 swarms costs little more than one of 10, and
 #   collector.prefetch lets a worker process collect the next batch while the trainer
-#   updates on this one.
+#   updates on this one; with 32 updates a batch the two take about as long, so neither
+#   core waits for the other.
 # - env.observe adds two blocks to each agent's observation: how far the farthest neighbour
 #   in each bin is (which neighbours are about to leave its sight) and its own last action
 #   (its velocity follows from it); env.shield_labels has it imitate the expert as filtered
 #   by the connectivity shield. Together they teach the policy to keep the swarm's links
 #   itself (docs/experiments.md: what makes the policy alone keep the swarm together).
-# - curriculum: a second phase of 50 batches from the first phase's policy, at a lower
-#   learning rate, with K = 50 swarms of every start family (env.mix) collected beside the
-#   K = 10 ones and both in every update, and the link-keeping term in the loss
+# - curriculum: a second phase of 50 batches of 16 updates from the first phase's policy,
+#   at a lower learning rate, with K = 50 swarms of every start family (env.mix) collected
+#   beside the K = 10 ones and both in every update, and the link-keeping term in the loss
 #   (loss.keep_links: the policy's probability of every action that could break a link is
 #   pushed down, not only the label's raised): the policy alone then keeps more elongated
 #   swarms together at K = 50-100 without slowing at K = 10 (docs/experiments.md: a phase
@@ -46,13 +47,13 @@ loss:
 buffer:
   capacity: 8000
   batch_size: 64
-  updates: 16
+  updates: 32
 collector:
   steps_per_batch: 48
   beta: 0.0
   prefetch: true
 train:
-  iterations: 150
+  iterations: 75
   lr: 3.0e-3
 eval:
   interval: 25
@@ -62,5 +63,5 @@ eval:
   shield: true
   guard: true
 curriculum:
-  - {env.mix: [{num_agents: 50, num_envs: 20, start: mixed, patch_of: 0}], train.iterations: 50, train.lr: 1.0e-3,
-     loss.keep_links: 1.0}
+  - {env.mix: [{num_agents: 50, num_envs: 20, start: mixed, patch_of: 0}], train.iterations: 50, buffer.updates: 16,
+     train.lr: 1.0e-3, loss.keep_links: 1.0}
