@@ -48,6 +48,21 @@ def run_line(line: str, cwd: Path) -> dict:
                if done.returncode else {})}
 
 
+def phase_times(runs: Path) -> list[dict]:
+    """Where a training's time went: per phase (a curriculum's ``phase<i>`` folders first,
+    then the run's own), its batches and the seconds spent waiting for collection and
+    updating, summed from the run's ``time/collect_s`` and ``time/update_s`` scalars."""
+    out = []
+    for scalars in sorted(runs.glob("*/**/train/scalars/time"), key=lambda s: (len(s.parts), str(s)), reverse=True):
+        sums = {}
+        for name in ("collect_s", "update_s"):
+            with open(scalars / f"{name}.csv") as f:
+                values = [float(row.split(",")[1]) for row in f if row.strip()]
+            sums[name] = sum(values)
+        out.append({"phase": str(scalars.parents[2].relative_to(runs)), "batches": len(values), **sums})
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--lines", choices=["both", "train", "test"], default="both")
@@ -65,11 +80,16 @@ def main(argv: list[str] | None = None) -> int:
             clone = Path(tmp) / name
             subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
             results[name] = run_line(line, clone)
+            if (clone / "runs").is_dir():
+                results[name]["phases"] = phase_times(clone / "runs")
             if args.keep_runs and (clone / "runs").is_dir():
                 shutil.copytree(clone / "runs", args.keep_runs / name, dirs_exist_ok=True)
             r = results[name]
             print(f"{name}: exit {r['returncode']}, {r['wall_s']:.0f} s (load before {r['load_before']:.2f})"
                   + (f"; {r['summary']}" if r["summary"] else ""))
+            for phase in r.get("phases", []):
+                print(f"  {phase['phase']}: {phase['batches']} batches, {phase['update_s']:.0f} s updating, "
+                      f"{phase['collect_s']:.0f} s waiting for collection")
             for text in r.get("failed") or r.get("output_tail", [])[-5:]:
                 print("  " + text)
     if args.json:
