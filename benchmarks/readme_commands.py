@@ -54,12 +54,12 @@ def phase_times(runs: Path) -> list[dict]:
     updating, summed from the run's ``time/collect_s`` and ``time/update_s`` scalars."""
     out = []
     for scalars in sorted(runs.glob("*/**/train/scalars/time"), key=lambda s: (len(s.parts), str(s)), reverse=True):
-        sums = {}
+        per_batch = {}  # one "batch,seconds" row per batch
         for name in ("collect_s", "update_s"):
             with open(scalars / f"{name}.csv") as f:
-                values = [float(row.split(",")[1]) for row in f if row.strip()]
-            sums[name] = sum(values)
-        out.append({"phase": str(scalars.parents[2].relative_to(runs)), "batches": len(values), **sums})
+                per_batch[name] = [float(row.split(",")[1]) for row in f if row.strip()]
+        out.append({"phase": str(scalars.parents[2].relative_to(runs)), "batches": len(per_batch["update_s"]),
+                    **{name: sum(values) for name, values in per_batch.items()}})
     return out
 
 
@@ -80,10 +80,11 @@ def main(argv: list[str] | None = None) -> int:
             clone = Path(tmp) / name
             subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
             results[name] = run_line(line, clone)
-            if (clone / "runs").is_dir():
-                results[name]["phases"] = phase_times(clone / "runs")
-            if args.keep_runs and (clone / "runs").is_dir():
-                shutil.copytree(clone / "runs", args.keep_runs / name, dirs_exist_ok=True)
+            runs = clone / "runs"  # what the train line trained
+            if runs.is_dir():
+                results[name]["phases"] = phase_times(runs)
+                if args.keep_runs:
+                    shutil.copytree(runs, args.keep_runs / name, dirs_exist_ok=True)
             r = results[name]
             print(f"{name}: exit {r['returncode']}, {r['wall_s']:.0f} s (load before {r['load_before']:.2f})"
                   + (f"; {r['summary']}" if r["summary"] else ""))
