@@ -22,16 +22,31 @@ import platform
 PINNED = {"ATEN_CPU_CAPABILITY": "avx2", "MKL_CBWR": "AVX2"}
 
 
-def pin() -> dict[str, str]:
-    """Set the pinned kernel choices (on x86-64, without overriding the user's); returns
-    the variables it set."""
+def _choices() -> dict[str, str]:
+    """The variables :func:`pin` would set in this process's environment now."""
     if os.environ.get("SWARM_RL_NUMERICS", "pinned") == "native":
         return {}
     if platform.machine().lower() not in ("x86_64", "amd64"):
         return {}
-    chosen = {name: value for name, value in PINNED.items() if name not in os.environ}
+    return {name: value for name, value in PINNED.items() if name not in os.environ}
+
+
+def pin() -> dict[str, str]:
+    """Set the pinned kernel choices (on x86-64, without overriding the user's); returns
+    the variables it set."""
+    chosen = _choices()
     os.environ.update(chosen)
     return chosen
+
+
+def environment() -> dict[str, str | None]:
+    """The kernel variables of this process's environment (``None``: unset)."""
+    return {name: os.environ.get(name) for name in PINNED}
+
+
+def pinned_environment() -> dict[str, str | None]:
+    """The kernel variables a fresh process that calls :func:`pin` first computes with."""
+    return {**environment(), **_choices()}
 
 
 def cpu_model() -> str:

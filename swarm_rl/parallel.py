@@ -18,8 +18,13 @@ import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
+from swarm_rl import numerics
+
 
 PRELOAD = ["swarm_rl.trainers.collect", "swarm_rl.evaluation.evaluate"]  # what the forkserver imports once
+
+
+_forkserver_environment: dict | None = None  # the kernel variables when start_method set the forkserver
 
 
 def start_method() -> str:
@@ -27,13 +32,25 @@ def start_method() -> str:
     torchrl's collectors and batched envs (which follow it) start theirs the same way:
     ``forkserver`` (its server importing :data:`PRELOAD` once) in place of ``spawn`` (which
     torchrl sets when it is imported) or of no method, where the platform has it; a
-    ``fork`` or ``forkserver`` set before is kept."""
+    ``fork`` or ``forkserver`` set before is kept. Its callers start their processes right
+    after, so the server starts with the environment of the first call."""
+    global _forkserver_environment
     current = multiprocessing.get_start_method(allow_none=True)
     if current not in (None, "spawn") or "forkserver" not in multiprocessing.get_all_start_methods():
         return current or "spawn"
     multiprocessing.set_forkserver_preload(PRELOAD)
     multiprocessing.set_start_method("forkserver", force=True)
+    if _forkserver_environment is None:  # the server, once started, keeps its environment
+        _forkserver_environment = numerics.environment()
     return "forkserver"
+
+
+def forks_pinned() -> bool:
+    """Whether the package's forkserver (:func:`start_method`) computes with the kernels a
+    fresh process that pins them does (:func:`swarm_rl.numerics.pinned_environment`): its
+    server imported torch under the environment it started with, so a forked process can no
+    longer change them. True in the CLI, which pins before anything starts."""
+    return start_method() == "forkserver" and _forkserver_environment == numerics.pinned_environment()
 
 
 def available_cpus() -> int:

@@ -271,3 +271,20 @@ def test_worker_processes_start_from_a_forkserver_unless_the_user_chose_fork():
         assert start_method() == "fork"
     finally:
         multiprocessing.set_start_method(previous, force=True)
+
+
+def test_sweep_runs_fork_only_from_a_server_with_the_kernels_a_fresh_run_pins(monkeypatch):
+    """The tests pin the kernels before torch starts (as the CLI does), so the package's
+    forkserver computes as a fresh ``swarm-rl train``; once the environment asks for other
+    kernels, a sweep's runs start as fresh interpreters instead."""
+    from swarm_rl import numerics
+    from swarm_rl.parallel import forks_pinned
+
+    if numerics.pinned_environment() != numerics.environment():
+        pytest.skip("this platform or SWARM_RL_NUMERICS leaves the kernels unpinned")
+    assert forks_pinned()
+    monkeypatch.setenv("ATEN_CPU_CAPABILITY", "default")
+    assert not forks_pinned()
+    monkeypatch.delenv("ATEN_CPU_CAPABILITY")  # a fresh process would pin it again
+    assert numerics.pinned_environment()["ATEN_CPU_CAPABILITY"] == numerics.PINNED["ATEN_CPU_CAPABILITY"]
+    assert forks_pinned()

@@ -1,4 +1,4 @@
-"""The local backend: the runs in a pool of spawned processes on this machine."""
+"""The local backend: the runs in a pool of processes on this machine."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import multiprocessing
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
+from swarm_rl.parallel import forks_pinned
 from swarm_rl.sweep.run import train_run
 from swarm_rl.sweep.spec import Run
 
@@ -27,10 +28,11 @@ def _start_process() -> None:
 
 def run_local(runs: list[Run], *, jobs: int) -> Iterator[tuple[Run, dict | None, str | None]]:
     """``(run, completion marker, None)`` or ``(run, None, error)`` for each run, as they end,
-    from ``jobs`` processes, started with spawn: each run is a fresh interpreter that pins
-    its kernels before torch runs any (as ``swarm-rl train`` does), whatever this process
-    imported; a run lasts minutes, so the seconds a spawn takes do not matter here."""
-    context = multiprocessing.get_context("spawn")
+    from ``jobs`` processes, each computing with the kernels ``swarm-rl train`` pins before
+    torch runs any: forked from the package's forkserver where that computes with them (as
+    in the CLI, :func:`swarm_rl.parallel.forks_pinned`), else fresh interpreters (spawn) that
+    pin them first, whatever this process imported."""
+    context = multiprocessing.get_context("forkserver" if forks_pinned() else "spawn")
     with ProcessPoolExecutor(max_workers=min(jobs, len(runs)), mp_context=context, initializer=_start_process) as pool:
         futures = {pool.submit(train_run, run): run for run in runs}
         for future in as_completed(futures):
