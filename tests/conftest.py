@@ -30,13 +30,13 @@ def _strict_device_everywhere():
 
 @pytest.fixture
 def tiny_run() -> list[str]:
-    """Overrides of a training run of one batch on 3-agent swarms, no periodic evaluation,
+    """Overrides of a training run of one batch (4 updates) on 3-agent swarms, no periodic evaluation,
     a 2-trial final table at K = 3 (episodes of at most 40 steps), no logger (append the task
     and the run folder)."""
     return ["env.num_agents=3", "env.num_envs=2", "collector.prefetch=false", "env.params={horizon: 40}",
-            "collector.steps_per_batch=6", "loss.segment_length=3", "model.hidden=[8]", "comm_size=2",
-            "eval.interval=0", "eval.final_agents=[3]", "eval.final_trials=2", "eval.baselines=[centralized]",
-            "logger.backend=none", "train.iterations=1", "eval.workers=1"]
+            "collector.steps_per_batch=6", "loss.segment_length=3", "buffer.updates=4", "model.hidden=[8]",
+            "comm_size=2", "eval.interval=0", "eval.final_agents=[3]", "eval.final_trials=2",
+            "eval.baselines=[centralized]", "logger.backend=none", "train.iterations=1", "eval.workers=1"]
 
 
 @pytest.fixture
@@ -45,29 +45,40 @@ def train_until_killed():
     return _train_until_killed
 
 
+def _cli_train(args: list[str]) -> None:
+    """``swarm-rl train --no-progress args``, the body of a process :func:`_train_until_killed` kills."""
+    import sys
+
+    from swarm_rl.cli import main
+
+    sys.exit(main(["train", "--no-progress", *args]))
+
+
 def _train_until_killed(args: list[str], out_dir, *, iterations: int, after: int = 3) -> int:
-    """Run ``swarm-rl train args`` in a subprocess, SIGKILL it once its checkpoint in
-    ``out_dir`` holds at least ``after`` batches, and return the batches it kept."""
+    """Run ``swarm-rl train args`` in a process of its own, SIGKILL it once its checkpoint in
+    ``out_dir`` holds at least ``after`` batches, and return the batches it kept. The process
+    is forked from the package's forkserver (which imported torch once, with the kernels the
+    tests pin) rather than a fresh interpreter: the CLI's own start is tested elsewhere."""
+    import multiprocessing
     import os
     import signal
-    import subprocess
-    import sys
     import time
 
     from swarm_rl.io import checkpoint as ckpt
+    from swarm_rl.parallel import start_method
 
     checkpoint = out_dir / "checkpoint.pt"
-    proc = subprocess.Popen([sys.executable, "-m", "swarm_rl.cli", "train", "--no-progress", *args],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = multiprocessing.get_context(start_method()).Process(target=_cli_train, args=(args,))
+    proc.start()
     deadline = time.time() + 600  # a hang guard, not a speed limit (loaded machines take minutes)
     try:
-        while time.time() < deadline:
+        while time.time() < deadline and proc.is_alive():
             if checkpoint.exists() and ckpt.load(checkpoint)["iteration"] >= after:
                 break
             time.sleep(0.05)
         os.kill(proc.pid, signal.SIGKILL)
     finally:
-        proc.wait()
+        proc.join()
     stopped_at = ckpt.load(checkpoint)["iteration"]
     assert after <= stopped_at < iterations, "the run was not interrupted mid-way"
     return stopped_at
