@@ -37,7 +37,8 @@ LEARNED = {"learned_gn_n0": 0, "learned_gn_n2": 2, "learned_gn_n25": 25}
 BASELINES = ["local", "flocking"]
 POLICIES = ["centralized", *BASELINES, *LEARNED]
 FULL_TRIALS = {10: 50, 20: 50, 50: 50, 100: 50}
-QUICK_TRIALS = {10: 3, 20: 3}
+QUICK_TRIALS = {10: 2, 20: 2}
+QUICK_HORIZON = 100  # quick trials that do not converge stop early: the run checks the pipeline
 INTENT_K, INTENT_SWARMS, INTENT_STEPS, PERMUTATIONS = 50, 16, 60, 1000
 SECTOR = math.pi / 4  # "points to the goal": within 45 degrees, chance 1/4
 
@@ -107,7 +108,8 @@ def run(out_dir: Path, settings: Settings) -> dict:
     paths = {label: settings.checkpoints[label] for label in LEARNED}
     rows = evaluate_labelled(task=TASK, policies={"centralized": "centralized", **{b: b for b in BASELINES}, **paths},
                              trials_per_k=trials, seed=settings.seed, progress=settings.progress,
-                             workers=settings.workers)
+                             workers=settings.workers,
+                             env_kwargs={"horizon": QUICK_HORIZON} if settings.quick else None)
     folder = Path(out_dir) / NAME
     perf = plot_with_intervals(rows, folder / "performance.png", policies=POLICIES, time_name=get_task(TASK).time_name,
                                title=f"guided navigation (2 informed agents), seed {settings.seed}")

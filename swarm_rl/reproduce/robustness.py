@@ -17,6 +17,7 @@ TITLE = "Robustness to faults"
 POLICIES = ["centralized", "circumcenter", "learned_n25", "learned_n0"]
 FULL = {"num_agents": 20, "trials": 25}
 QUICK = {"num_agents": 6, "trials": 2}
+QUICK_HORIZON = 100  # quick trials that do not converge stop early: the run checks the pipeline
 QUICK_LEVELS = {fault: (levels[0], levels[-1]) for fault, levels in LEVELS.items()}
 
 
@@ -31,6 +32,8 @@ def run(out_dir: Path, settings: Settings) -> dict:
 
     levels = QUICK_LEVELS if settings.quick else LEVELS
     observe = LabelledPolicies(paths).observation()  # the blocks the files read
+    if settings.quick:
+        observe["horizon"] = QUICK_HORIZON
     rows = fault_sweep(policies=POLICIES, **size, seed=settings.seed, levels=levels, make_policy=factory,
                        progress=settings.progress, env_kwargs=observe)
     rows = [with_intervals(r) for r in rows]
