@@ -72,7 +72,8 @@ def test_a_truncated_checkpoint_is_a_clear_error(tmp_path, fraction, capsys):
 
 @pytest.mark.slow
 def test_a_truncated_training_checkpoint_cannot_be_resumed_and_says_so(tmp_path):
-    cfg = load_config(["env.num_agents=3", "env.num_envs=2", "collector.steps_per_batch=6", "loss.segment_length=3",
+    cfg = load_config(["env.num_agents=3", "env.num_envs=2", "env.params={horizon: 40}",
+                       "collector.steps_per_batch=6", "loss.segment_length=3", "buffer.updates=4",
                        "model.hidden=[8]", "comm_size=2", "eval.interval=0", "eval.final_agents=[3]",
                        "eval.final_trials=1", "eval.baselines=[]", "logger.backend=none", "train.iterations=2",
                        "collector.workers=1", "collector.prefetch=false",
@@ -163,10 +164,10 @@ def test_the_cli_pins_the_kernels_before_torch_runs_any_and_records_them(tmp_pat
     native = subprocess.run([sys.executable, "-c", "import torch; print(torch.backends.cpu.get_cpu_capability())"],
                             env=env, capture_output=True, text=True, check=True).stdout.strip()
     subprocess.run([sys.executable, "-m", "swarm_rl.cli", "train", "--no-progress", "env.num_agents=3",
-                    "env.num_envs=2", "collector.steps_per_batch=6", "loss.segment_length=3", "model.hidden=[8]",
-                    "comm_size=2", "eval.interval=0", "eval.final_agents=[3]", "eval.final_trials=1",
-                    "eval.baselines=[]", "logger.backend=none", "train.iterations=1", "collector.workers=1",
-                    "collector.prefetch=false", "curriculum=[]",
+                    "env.num_envs=2", "env.params={horizon: 40}", "collector.steps_per_batch=6",
+                    "loss.segment_length=3", "buffer.updates=4", "model.hidden=[8]", "comm_size=2", "eval.interval=0",
+                    "eval.final_agents=[3]", "eval.final_trials=1", "eval.baselines=[]", "logger.backend=none",
+                    "train.iterations=1", "collector.workers=1", "collector.prefetch=false", "curriculum=[]",
                     f"logger.out_dir={tmp_path}"],
                    env=env, capture_output=True, check=True)
     recorded = ckpt.load(tmp_path / "policy.pt")["numerics"]

@@ -17,8 +17,9 @@ from swarm_rl.trainers.dagger import train
 K, E, T = 3, 5, 6  # agents, swarms, steps per batch
 TINY = [
     f"env.num_agents={K}", f"env.num_envs={E}", "collector.prefetch=false", "env.params={horizon: 40}",
-    f"collector.steps_per_batch={T}", "loss.segment_length=3", "model.hidden=[16,16]", "comm_size=4",
-    "eval.interval=0", "eval.final_agents=[3]", "eval.final_trials=2", "eval.baselines=[]", "logger.backend=none",
+    f"collector.steps_per_batch={T}", "loss.segment_length=3", "buffer.updates=4", "model.hidden=[16,16]",
+    "comm_size=4", "eval.interval=0", "eval.final_agents=[3]", "eval.final_trials=2", "eval.baselines=[]",
+    "logger.backend=none",
     "buffer.capacity=20", "buffer.batch_size=4", "curriculum=[]",
 ]
 

@@ -10,7 +10,7 @@ from swarm_rl.trainers.config import load_config
 from swarm_rl.trainers.curriculum import phases
 
 TINY = [
-    "env.num_agents=3", "env.num_envs=4", "collector.steps_per_batch=12", "loss.segment_length=3",
+    "env.num_agents=3", "env.num_envs=4", "collector.steps_per_batch=12", "loss.segment_length=3", "buffer.updates=4",
     "model.hidden=[16,16]", "comm_size=4", "eval.interval=0", "eval.final_agents=[3]",
     "eval.final_trials=2", "eval.baselines=[centralized]", "logger.backend=none", "collector.workers=1",
     "collector.prefetch=false", "env.params={horizon: 40}", "eval.workers=1", "train.iterations=1",

@@ -31,7 +31,8 @@ from swarm_rl.transforms import ExpertLabels, Faults, NeighbourGraph
 pytestmark = pytest.mark.device
 TASKS = task_names()  # every registered task
 TINY = ["env.num_agents=4", "env.num_envs=3",
-        "collector.prefetch=false", "env.params={horizon: 40}", "collector.steps_per_batch=6", "loss.segment_length=3",
+        "collector.prefetch=false", "env.params={horizon: 40}", "collector.steps_per_batch=6",
+        "loss.segment_length=3", "buffer.updates=4",
         "model.hidden=[16]", "comm_size=3", "eval.interval=0", "eval.final_agents=[4]", "eval.final_trials=2",
         "eval.baselines=[centralized]", "logger.backend=none"]
 

@@ -17,7 +17,7 @@ from swarm_rl.trainers.dagger import to_segments
 from swarm_rl.trainers.initial import adopt_init
 
 SIZES = ["env.num_agents=3", "env.num_envs=4", "collector.steps_per_batch=12", "loss.segment_length=3",
-         "model.hidden=[16,16]", "comm_size=4", "eval.interval=0", "eval.final_agents=[3]",
+         "buffer.updates=4", "model.hidden=[16,16]", "comm_size=4", "eval.interval=0", "eval.final_agents=[3]",
          "eval.final_trials=2", "logger.backend=none", "collector.workers=1", "eval.workers=1"]
 TINY = [*SIZES, "stage=finetune", "ppo.critic_hidden=[16]", "ppo.minibatch_size=5", "ppo.epochs=2",
         "ppo.critic_warmup=0", "train.lr=1e-2", "eval.baselines=[]"]

@@ -161,9 +161,10 @@ def test_a_run_with_keep_links_learns_from_the_allowed_actions_in_its_buffer(tmp
     from swarm_rl.trainers.replay import PackedReplayBuffer
 
     tiny = ["env.num_agents=4", "env.num_envs=3", "collector.prefetch=false", "collector.steps_per_batch=6",
-            "loss.segment_length=3", "model.hidden=[8]", "comm_size=4", "train.iterations=2", "eval.interval=0",
-            "eval.final_agents=[4]", "eval.final_trials=1", "eval.baselines=[]", "logger.backend=none",
-            "curriculum=[]", "env.shield_labels=true", "buffer.capacity=40", "buffer.batch_size=4"]
+            "loss.segment_length=3", "buffer.updates=4", "model.hidden=[8]", "comm_size=4", "train.iterations=2",
+            "eval.interval=0", "eval.final_agents=[4]", "eval.final_trials=1", "eval.baselines=[]",
+            "logger.backend=none", "curriculum=[]", "env.shield_labels=true", "buffer.capacity=40",
+            "buffer.batch_size=4"]
     runs = {w: train(load_config([*tiny, f"loss.keep_links={w}", f"logger.out_dir={tmp_path / str(w)}"]),
                      progress=False) for w in (0, 1)}
     assert all("train/unsafe" in m for m in runs[1]["history"]) and "train/unsafe" not in runs[0]["history"][0]

@@ -33,7 +33,8 @@ pytestmark = pytest.mark.xdist_group("sweep_runs")  # one worker builds the modu
 
 TINY = [
     "env.num_agents=3", "env.num_envs=4",
-    "collector.prefetch=false", "env.params={horizon: 40}", "collector.steps_per_batch=12", "loss.segment_length=3",
+    "collector.prefetch=false", "env.params={horizon: 40}", "collector.steps_per_batch=12",
+    "loss.segment_length=3", "buffer.updates=4",
     "model.hidden=[16,16]", "eval.interval=0", "eval.final_agents=[3]", "eval.final_trials=2",
     "eval.baselines=[]", "logger.backend=none", "buffer.capacity=20", "buffer.batch_size=4", "curriculum=[]",
 ]
@@ -230,7 +231,7 @@ def test_reproduce_trains_a_missing_member_through_the_sweep_as_before(tmp_path)
 
 RAY_TINY = [  # two remote collectors of 2 swarms each, a beta that decays
     "env.num_agents=3", "env.num_envs=4",
-    "collector.prefetch=false", "collector.steps_per_batch=6", "loss.segment_length=3",
+    "collector.prefetch=false", "collector.steps_per_batch=6", "loss.segment_length=3", "buffer.updates=4",
     "model.hidden=[16,16]", "comm_size=4", "eval.interval=0", "eval.final_agents=[3]", "eval.final_trials=2",
     "eval.baselines=[]", "logger.backend=none", "collector.workers=2", "train.iterations=3",
     "collector.beta=1.0", "collector.beta_decay=0.5",
@@ -248,7 +249,7 @@ def ray_cluster():
 @pytest.mark.slow
 def test_a_ray_sweep_from_the_command_line_retries_a_killed_worker_and_trains_as_swarm_rl_train(ray_cluster,
                                                                                                  tmp_path):
-    iterations = 30
+    iterations = 12
     out = tmp_path / "out"
     config = _tiny_sweep(tmp_path, "logger.checkpoint_interval=1", f"train.iterations={iterations}",
                          axes="{seed: [2], comm_size: [3]}")

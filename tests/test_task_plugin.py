@@ -57,9 +57,9 @@ def test_a_registered_task_is_listed_and_built_by_name(homing, capsys):
 @pytest.mark.slow
 def test_the_fourth_task_trains_with_dagger_and_evaluates(homing, tmp_path):
     cfg = load_config(["task=homing", "env.num_agents=4", "env.num_envs=3", "collector.steps_per_batch=12",
-                       "loss.segment_length=3", "model.hidden=[16]", "comm_size=2", "train.iterations=3",
-                       "eval.interval=0", "eval.final_agents=[4]", "eval.final_trials=3", "eval.workers=1",
-                       "logger.backend=none", f"logger.out_dir={tmp_path}"])
+                       "loss.segment_length=3", "buffer.updates=4", "model.hidden=[16]", "comm_size=2",
+                       "train.iterations=3", "eval.interval=0", "eval.final_agents=[4]", "eval.final_trials=3",
+                       "eval.workers=1", "logger.backend=none", f"logger.out_dir={tmp_path}"])
     assert list(cfg.eval.baselines) == ["centralized"]  # a task without a config: its own laws
     train(cfg, progress=False)
     rows = evaluate(task="homing", policies=["centralized", str(tmp_path / "policy.pt")], agents=[4, 6], trials=3,
@@ -88,9 +88,10 @@ def test_registering_a_second_task_of_a_name_is_an_error(homing):
 @pytest.mark.slow
 def test_the_fourth_task_runs_at_a_thousand_agents_on_neighbour_lists(homing, tmp_path):
     cfg = load_config(["task=homing", "env.num_agents=4", "env.num_envs=3", "collector.steps_per_batch=12",
-                       "loss.segment_length=3", "model.hidden=[16]", "comm_size=2", "train.iterations=2",
-                       "eval.interval=0", "eval.final_agents=[4]", "eval.final_trials=2", "eval.workers=1",
-                       "logger.backend=none", f"logger.out_dir={tmp_path}", "collector.prefetch=false"])
+                       "loss.segment_length=3", "buffer.updates=4", "model.hidden=[16]", "comm_size=2",
+                       "train.iterations=2", "eval.interval=0", "eval.final_agents=[4]", "eval.final_trials=2",
+                       "eval.workers=1", "logger.backend=none", f"logger.out_dir={tmp_path}",
+                       "collector.prefetch=false"])
     train(cfg, progress=False)
     env = make_env("homing", num_agents=1000, batch_size=[1], seed=0, expert_labels=True)
     assert env.sparse  # neighbours="auto" turns sparse at this size

@@ -15,7 +15,8 @@ from swarm_rl.tasks.rendezvous import TASK as RENDEZVOUS
 
 PACKAGE = Path(__file__).resolve().parents[1] / "swarm_rl"
 TINY = ["env.num_agents=4", "env.num_envs=2",
-        "collector.prefetch=false", "env.params={horizon: 40}", "collector.steps_per_batch=6", "loss.segment_length=3",
+        "collector.prefetch=false", "env.params={horizon: 40}", "collector.steps_per_batch=6",
+        "loss.segment_length=3", "buffer.updates=4",
         "model.hidden=[8]", "comm_size=2", "train.iterations=2", "eval.interval=0", "eval.final_agents=[4]",
         "eval.final_trials=2", "eval.workers=1", "eval.shield=false", "logger.backend=none", "env.patch_of=0",
         "buffer.capacity=0", "curriculum=[]"]
