@@ -2,13 +2,19 @@
 
 from pathlib import Path
 
-import nbformat
 import pytest
-from nbclient import NotebookClient
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOK = ROOT / "notebooks" / "evaluation.ipynb"
 TINY = {"TRIALS": 2, "AGENTS": [6, 7], "PA_AGENTS": [3], "GN_AGENTS": [5], "RENDER_AGENTS": 6}
+
+
+def _read():
+    """The notebook (nbformat is imported here: its schema validators take seconds to load,
+    which every test worker would pay while collecting)."""
+    import nbformat
+
+    return nbformat.read(NOTEBOOK, as_version=4)
 
 
 def _parameters_cell(nb) -> int:
@@ -22,19 +28,22 @@ def _outputs(nb, kind: str) -> list:
 
 
 def test_parameters_cell_sets_every_size_the_test_overrides():
-    nb = nbformat.read(NOTEBOOK, as_version=4)
+    nb = _read()
     source = nb.cells[_parameters_cell(nb)].source
     assert all(f"{name} = " in source for name in TINY)
 
 
 def test_committed_outputs_hold_no_error():
-    nb = nbformat.read(NOTEBOOK, as_version=4)
+    nb = _read()
     assert not [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"]
 
 
 @pytest.mark.slow
 def test_notebook_executes_with_tiny_sizes_and_shows_tables_plots_and_an_animation(tmp_path):
-    nb = nbformat.read(NOTEBOOK, as_version=4)
+    import nbformat
+    from nbclient import NotebookClient
+
+    nb = _read()
     for cell in nb.cells:
         if cell.cell_type == "code":
             cell.outputs = []

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import csv
 import json
+import multiprocessing
 import os
 import signal
-import subprocess
 import sys
 import time
 
@@ -25,6 +25,7 @@ from swarm_rl.reproduce.training import COMM_SWEEP, member_path, member_sweep
 from swarm_rl.sweep import expand, load_sweep, parse_sweep, run_sweep
 from swarm_rl.sweep.run import state
 from swarm_rl.io import checkpoint as ckpt
+from swarm_rl.parallel import start_method
 from swarm_rl.tasks.base import CONFIG_DIR
 from swarm_rl.trainers.config import load_config
 from swarm_rl.trainers.dagger import train
@@ -57,6 +58,10 @@ def _assert_same_weights(a, b):
     assert a.keys() == b.keys()
     for name in a:
         assert torch.equal(a[name], b[name]), name
+
+
+def _cli(argv: list[str]) -> None:
+    sys.exit(main(argv))
 
 
 def _summary(out):
@@ -254,21 +259,23 @@ def test_a_ray_sweep_from_the_command_line_retries_a_killed_worker_and_trains_as
     config = _tiny_sweep(tmp_path, "logger.checkpoint_interval=1", f"train.iterations={iterations}",
                          axes="{seed: [2], comm_size: [3]}")
     (run,) = expand(load_sweep(config), out)
-    driver = subprocess.Popen([sys.executable, "-m", "swarm_rl.cli", "sweep", str(config), "--out", str(out),
-                               "--backend", "ray", "--address", ray_cluster],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # the driver: `swarm-rl sweep` in a process forked from the package's forkserver
+    driver = multiprocessing.get_context(start_method()).Process(
+        target=_cli, args=(["sweep", str(config), "--out", str(out), "--backend", "ray", "--address", ray_cluster],))
+    driver.start()
     try:
         deadline = time.time() + HANG_S
         checkpoint = run.out_dir / "checkpoint.pt"
         while not (checkpoint.exists() and ckpt.load(checkpoint)["iteration"] >= 3):
-            if time.time() > deadline or driver.poll() is not None:
-                pytest.fail(f"the ray run wrote no checkpoint of iteration 3 ({driver.poll()=})")
+            if time.time() > deadline or not driver.is_alive():
+                pytest.fail(f"the ray run wrote no checkpoint of iteration 3 ({driver.exitcode=})")
             time.sleep(0.2)
         os.kill(json.loads((run.out_dir / "run.json").read_text())["pid"], signal.SIGKILL)
-        _, err = driver.communicate(timeout=HANG_S)
+        driver.join(timeout=HANG_S)
     finally:
         driver.kill()
-    assert driver.returncode == 0, err
+        driver.join()
+    assert driver.exitcode == 0, "the sweep failed: its error is in the test's captured stderr"
     (row,) = _summary(out)
     assert (row["run"], row["status"], row["attempt"]) == ("n3_seed2", "done", "2")
     assert 3 <= int(row["resumed_from"]) < iterations, "the run was not killed mid-way"
