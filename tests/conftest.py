@@ -45,31 +45,46 @@ def train_until_killed():
     return _train_until_killed
 
 
-def _cli_train(args: list[str]) -> None:
-    """``swarm-rl train --no-progress args``, the body of a process :func:`_train_until_killed` kills."""
+@pytest.fixture
+def start_cli():
+    """``start_cli(argv)``: see :func:`_start_cli`."""
+    return _start_cli
+
+
+def _cli(argv: list[str]) -> None:
     import sys
 
     from swarm_rl.cli import main
 
-    sys.exit(main(["train", "--no-progress", *args]))
+    sys.exit(main(argv))
+
+
+def _start_cli(argv: list[str]):
+    """``swarm-rl argv`` in a process of its own, started: forked from the package's
+    forkserver (which imported torch once, with the kernels the tests pin) rather than a
+    fresh interpreter, whose imports take seconds; the CLI's own fresh start is tested
+    elsewhere. Returns the ``multiprocessing`` process (``exitcode``: the CLI's status)."""
+    import multiprocessing
+
+    from swarm_rl.parallel import start_method
+
+    process = multiprocessing.get_context(start_method()).Process(target=_cli, args=(argv,))
+    process.start()
+    return process
 
 
 def _train_until_killed(args: list[str], out_dir, *, iterations: int, after: int = 3) -> int:
-    """Run ``swarm-rl train args`` in a process of its own, SIGKILL it once its checkpoint in
-    ``out_dir`` holds at least ``after`` batches, and return the batches it kept. The process
-    is forked from the package's forkserver (which imported torch once, with the kernels the
-    tests pin) rather than a fresh interpreter: the CLI's own start is tested elsewhere."""
-    import multiprocessing
+    """Run ``swarm-rl train args`` in a process of its own (:func:`_start_cli`), SIGKILL it
+    once its checkpoint in ``out_dir`` holds at least ``after`` batches, and return the
+    batches it kept."""
     import os
     import signal
     import time
 
     from swarm_rl.io import checkpoint as ckpt
-    from swarm_rl.parallel import start_method
 
     checkpoint = out_dir / "checkpoint.pt"
-    proc = multiprocessing.get_context(start_method()).Process(target=_cli_train, args=(args,))
-    proc.start()
+    proc = _start_cli(["train", "--no-progress", *args])
     deadline = time.time() + 600  # a hang guard, not a speed limit (loaded machines take minutes)
     try:
         while time.time() < deadline and proc.is_alive():

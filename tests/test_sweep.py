@@ -8,10 +8,8 @@ from __future__ import annotations
 
 import csv
 import json
-import multiprocessing
 import os
 import signal
-import sys
 import time
 
 import pytest
@@ -25,7 +23,6 @@ from swarm_rl.reproduce.training import COMM_SWEEP, member_path, member_sweep
 from swarm_rl.sweep import expand, load_sweep, parse_sweep, run_sweep
 from swarm_rl.sweep.run import state
 from swarm_rl.io import checkpoint as ckpt
-from swarm_rl.parallel import start_method
 from swarm_rl.tasks.base import CONFIG_DIR
 from swarm_rl.trainers.config import load_config
 from swarm_rl.trainers.dagger import train
@@ -58,10 +55,6 @@ def _assert_same_weights(a, b):
     assert a.keys() == b.keys()
     for name in a:
         assert torch.equal(a[name], b[name]), name
-
-
-def _cli(argv: list[str]) -> None:
-    sys.exit(main(argv))
 
 
 def _summary(out):
@@ -253,16 +246,13 @@ def ray_cluster():
 
 @pytest.mark.slow
 def test_a_ray_sweep_from_the_command_line_retries_a_killed_worker_and_trains_as_swarm_rl_train(ray_cluster,
-                                                                                                 tmp_path):
+                                                                                                 tmp_path, start_cli):
     iterations = 12
     out = tmp_path / "out"
     config = _tiny_sweep(tmp_path, "logger.checkpoint_interval=1", f"train.iterations={iterations}",
                          axes="{seed: [2], comm_size: [3]}")
     (run,) = expand(load_sweep(config), out)
-    # the driver: `swarm-rl sweep` in a process forked from the package's forkserver
-    driver = multiprocessing.get_context(start_method()).Process(
-        target=_cli, args=(["sweep", str(config), "--out", str(out), "--backend", "ray", "--address", ray_cluster],))
-    driver.start()
+    driver = start_cli(["sweep", str(config), "--out", str(out), "--backend", "ray", "--address", ray_cluster])
     try:
         deadline = time.time() + HANG_S
         checkpoint = run.out_dir / "checkpoint.pt"

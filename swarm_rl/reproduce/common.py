@@ -13,6 +13,7 @@ from swarm_rl.reproduce.stats import with_intervals
 
 ROOT = Path(__file__).resolve().parents[2]
 CHECKPOINTS = ROOT / "checkpoints"
+QUICK_HORIZON = 100  # quick runs stop trials that do not converge early: they check the pipeline
 
 
 @dataclass

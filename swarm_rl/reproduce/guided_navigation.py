@@ -20,6 +20,7 @@ from swarm_rl import keys
 from swarm_rl.evaluation.policies import policy_observation, resolve_policy
 from swarm_rl.reproduce.common import (
     BEATS_RULE,
+    QUICK_HORIZON,
     Settings,
     beats_all,
     cell,
@@ -38,7 +39,6 @@ BASELINES = ["local", "flocking"]
 POLICIES = ["centralized", *BASELINES, *LEARNED]
 FULL_TRIALS = {10: 50, 20: 50, 50: 50, 100: 50}
 QUICK_TRIALS = {10: 2, 20: 2}
-QUICK_HORIZON = 100  # quick trials that do not converge stop early: the run checks the pipeline
 INTENT_K, INTENT_SWARMS, INTENT_STEPS, PERMUTATIONS = 50, 16, 60, 1000
 SECTOR = math.pi / 4  # "points to the goal": within 45 degrees, chance 1/4
 

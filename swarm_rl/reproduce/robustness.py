@@ -9,7 +9,7 @@ from pathlib import Path
 
 from swarm_rl.evaluation.policies import resolve_policy
 from swarm_rl.evaluation.robustness import FAILURE_STEP, LABELS, LEVELS, compare, fault_sweep, plot_fault_sweep
-from swarm_rl.reproduce.common import LabelledPolicies, Settings, fmt_cell
+from swarm_rl.reproduce.common import QUICK_HORIZON, LabelledPolicies, Settings, fmt_cell
 from swarm_rl.reproduce.stats import with_intervals
 
 NAME = "robustness"
@@ -17,7 +17,6 @@ TITLE = "Robustness to faults"
 POLICIES = ["centralized", "circumcenter", "learned_n25", "learned_n0"]
 FULL = {"num_agents": 20, "trials": 25}
 QUICK = {"num_agents": 6, "trials": 2}
-QUICK_HORIZON = 100  # quick trials that do not converge stop early: the run checks the pipeline
 QUICK_LEVELS = {fault: (levels[0], levels[-1]) for fault, levels in LEVELS.items()}
 
 
