@@ -11,7 +11,9 @@ robot runs the same program; one cycle of robot ``i`` is
    per bin (particle assignment: then covered and uncovered targets per bin, ``3P``), then
    the further blocks the policy was trained with (``agent_ranges``: per bin, the distance
    of the farthest neighbour in it, in steps of ``d_lim / 16`` rounded up; ``previous_action``:
-   the robot's own last action, one-hot);
+   the robot's own last action, one-hot; particle assignment's ``target_ranges``: per bin,
+   the distance of the nearest uncovered target, in the same steps, and ``kept_targets``:
+   per bin, the targets it covers with no neighbour closer to them);
 2. **act**: the program maps (observation, inflow) to the probabilities of the ``P``
    actions and the outflow ``[P, n]``; the robot takes the most likely action, a waypoint
    at ``action_centres[action]`` from its position (action 0 holds). Behind the
@@ -128,6 +130,19 @@ class OnboardAgent:
                 distance = (relative[visible] * relative[visible]).sum(-1).sqrt()
                 steps = torch.ceil(distance * RANGE_STEPS / self.d_lim).clamp(1, RANGE_STEPS)
                 blocks.append(torch.zeros(self.p + 1).scatter_reduce(0, bins[visible], steps, "amax")[: self.p])
+            elif block == "target_ranges":  # nearest uncovered target per bin, in d_lim / 16 steps
+                free = seen & ~covered
+                distance = (targets[free] * targets[free]).sum(-1).sqrt()
+                steps = torch.ceil(distance * RANGE_STEPS / self.d_lim).clamp(1, RANGE_STEPS)
+                nearest = torch.full((self.p + 1,), RANGE_STEPS + 1.0).scatter_reduce(0, target_bins[free], steps,
+                                                                                       "amin")[: self.p]
+                blocks.append(torch.where(nearest > RANGE_STEPS, 0.0, nearest))
+            elif block == "kept_targets":  # targets within eps that no neighbour is closer to
+                own = (targets * targets).sum(-1)  # [T]
+                gap = targets.unsqueeze(0) - self.offsets.unsqueeze(1)  # [N, T, 2] from each neighbour seen
+                others = (gap * gap).sum(-1).amin(0) if len(self.offsets) else torch.full_like(own, math.inf)
+                kept = seen & (own < self.meta["eps"] ** 2) & (own <= others)
+                blocks.append(torch.bincount(target_bins[kept], minlength=self.p))
             elif block == "previous_action":
                 blocks.append(torch.nn.functional.one_hot(torch.tensor(self.previous), self.p))
             elif block == "goal":  # the goal's bin at any distance, one-hot; zeros when unknown
@@ -137,7 +152,7 @@ class OnboardAgent:
                 blocks.append(one_hot)
             else:
                 raise ValueError(f"this example builds the blocks agents, covered_targets, uncovered_targets, goal, "
-                                 f"agent_ranges and previous_action; "
+                                 f"agent_ranges, previous_action, target_ranges and kept_targets; "
                                  f"the program's task {self.meta['task']!r} observes {block!r}")
         return torch.cat(blocks).float()
 

@@ -1,6 +1,8 @@
-"""The optional observation blocks: agent ranges and the previous action."""
+"""The optional observation blocks: agent ranges, the previous action and the tasks' own."""
 
 from __future__ import annotations
+
+import math
 
 import pytest
 import torch
@@ -86,6 +88,15 @@ def test_unknown_or_repeated_blocks_are_refused_by_name():
         load_config(["env.observe=[speed]"])
     with pytest.raises(ValueError, match="config field env.params.observe is set by the field env.observe"):
         load_config(["env.params={observe: [agent_ranges]}"])
+    # a task's own blocks are known to that task only
+    with pytest.raises(ValueError, match="among agent_ranges, previous_action, target_ranges, kept_targets"):
+        make_env("particle_assignment", num_agents=4, observe=["ranges"])
+    with pytest.raises(ValueError, match="observe must list distinct blocks among agent_ranges, previous_action, got"):
+        RendezvousEnv(num_agents=4, observe=["target_ranges"])
+    assert list(load_config(["task=particle_assignment", "env.observe=[kept_targets]"]).env.observe) == ["kept_targets"]
+    with pytest.raises(ValueError, match="config field env.observe must list distinct blocks among agent_ranges, "
+                                         "previous_action, target_ranges, kept_targets"):
+        load_config(["task=particle_assignment", "env.observe=[speed]"])
 
 
 @pytest.mark.parametrize("task", ["rendezvous", "particle_assignment", "guided_navigation"])
@@ -104,3 +115,56 @@ def test_every_task_takes_the_blocks_after_its_own_and_both_layouts_agree(task):
     assert torch.equal(out[0], out[1])
     plain = make_env(task, num_agents=12, batch_size=[3], seed=0)
     assert out[0].shape[-1] == plain.observation_dim + 2 * plain.num_bins
+
+
+def _assignment_blocks(positions, targets, **env_options):
+    """Both particle-assignment blocks of one hand-set state (batch of 1), from the env."""
+    from swarm_rl.tasks.particle_assignment.env import ParticleAssignmentEnv
+
+    k = positions.shape[-2]
+    env = ParticleAssignmentEnv(num_agents=k, batch_size=[1], seed=0, observe=["target_ranges", "kept_targets"],
+                                expert_labels=False, **env_options)
+    state = env.reset()["state"].clone()
+    state["positions"], state["targets"] = positions.unsqueeze(0), targets.unsqueeze(0)
+    made = env._task_blocks(state, ("target_ranges", "kept_targets"))
+    return made["target_ranges"][0], made["kept_targets"][0]
+
+
+def test_assignment_blocks_show_the_nearest_uncovered_target_and_the_targets_an_agent_keeps():
+    # target 0 at (0.1, 0) is covered by agents 0 (0.1 away) and 1 (0.2 away): agent 0 keeps it;
+    # target 1 at (0.39, 0.6) is uncovered; target 2 at (2, 0) too but out of agent 0's sight
+    positions = torch.tensor([[0.0, 0.0], [0.3, 0.0], [5.0, 5.0]])
+    targets = torch.tensor([[0.1, 0.0], [0.39, 0.6], [2.0, 0.0]])
+    ranges, kept = _assignment_blocks(positions, targets)
+    assert kept[0].tolist() == [1, 0, 0, 0, 0, 0, 0, 0, 0]  # the inner bin: 0.1 < r_in
+    assert kept[1].sum() == 0 and kept[2].sum() == 0  # agent 1 is farther; agent 2 covers nothing
+    sector = 2  # (0.39, 0.6) lies at 57 degrees: sector 1 (centred on 45), bin 2
+    steps = math.ceil(math.hypot(0.39, 0.6) * RANGE_STEPS)
+    assert ranges[0].tolist() == [steps if b == sector else 0 for b in range(9)]
+    gap = math.hypot(0.09, 0.6)  # from agent 1: (0.09, 0.6), 81.5 degrees: sector 2, bin 3
+    assert ranges[1].tolist() == [math.ceil(gap * RANGE_STEPS) if b == 3 else 0 for b in range(9)]
+    assert ranges[2].sum() == 0
+
+
+def test_assignment_blocks_equal_a_brute_force_count_on_random_states():
+    from swarm_rl.core.geometry import radial_bins
+
+    gen = torch.Generator().manual_seed(0)
+    for k in (3, 12, 40):
+        positions = torch.rand(k, 2, generator=gen) * 2
+        targets = torch.rand(k, 2, generator=gen) * 2
+        ranges, kept = _assignment_blocks(positions, targets)
+        gap = targets.unsqueeze(0) - positions.unsqueeze(1)  # [K, M, 2]
+        d, bins = gap.norm(dim=-1), radial_bins(gap, r_in=0.2, num_sectors=8)
+        uncovered = ~(d < 0.35).any(0)
+        want_ranges, want_kept = torch.zeros(k, 9), torch.zeros(k, 9)
+        for i in range(k):
+            for m in range(k):
+                if d[i, m] <= 1.0 and uncovered[m]:
+                    steps = math.ceil(d[i, m].item() * RANGE_STEPS)
+                    b = bins[i, m]
+                    want_ranges[i, b] = steps if want_ranges[i, b] == 0 else min(want_ranges[i, b].item(), steps)
+                if d[i, m] < 0.35 and d[i, m] <= d[:, m].min():
+                    want_kept[i, bins[i, m]] += 1
+        assert torch.equal(ranges, want_ranges) and torch.equal(kept, want_kept)
+        assert kept.sum() == (~uncovered).sum()  # every covered target has one keeper (no ties here)

@@ -220,15 +220,15 @@ def test_example_demo_prints_one_cycle(exported, capsys):
     assert "task particle_assignment" in out and "waypoint" in out and "robot 3 is beyond" in out
 
 
-def _untrained_checkpoint(tmp_path, observe):
+def _untrained_checkpoint(tmp_path, observe, task="rendezvous"):
     from swarm_rl.io.checkpoint import env_params
 
-    env = make_env("rendezvous", num_agents=5, batch_size=[1], observe=observe)
+    env = make_env(task, num_agents=5, batch_size=[1], observe=observe)
     torch.manual_seed(1)
     net = DistributedPolicyNet(obs_dim=env.observation_dim, num_bins=9, comm_size=4, aggregate="concat",
                                block_scales=env.observation_scales)
-    name = "_".join(observe) or "counts"
-    return save_atomic(policy_payload(task="rendezvous", net=net, env_params=env_params(env), config=None),
+    name = "_".join([task, *observe])
+    return save_atomic(policy_payload(task=task, net=net, env_params=env_params(env), config=None),
                        tmp_path / f"{name}.pt")
 
 
@@ -239,6 +239,18 @@ def test_robot_loops_build_the_further_observation_blocks_like_the_env(tmp_path)
     assert meta["observation_blocks"] == ["agents", "agent_ranges", "previous_action"]
     assert meta["observe"] == ["agent_ranges", "previous_action"]
     result = onboard.simulate(str(program), agents=8, seed=3, checkpoint=str(checkpoint), max_steps=25, start="line")
+    assert result["steps"] >= 10 and result["action_mismatch_steps"] == 0
+    assert result["max_observation_error"] == 0.0
+
+
+def test_robot_loops_build_the_particle_assignment_blocks_like_the_env(tmp_path):
+    observe = ["target_ranges", "kept_targets", "previous_action"]
+    checkpoint = _untrained_checkpoint(tmp_path, observe, task="particle_assignment")
+    program, meta_path = export_agent(checkpoint, tmp_path / "targets.pt2")
+    meta = json.loads(meta_path.read_text())
+    assert meta["observation_blocks"] == ["agents", "covered_targets", "uncovered_targets", *observe]
+    result = onboard.simulate(str(program), agents=12, seed=5, checkpoint=str(checkpoint), max_steps=30,
+                              shield=False)
     assert result["steps"] >= 10 and result["action_mismatch_steps"] == 0
     assert result["max_observation_error"] == 0.0
 

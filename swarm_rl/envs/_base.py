@@ -59,7 +59,8 @@ class SwarmEnv(TaskHooks, Emission, GraphLayout, EnvBase):
         observe: further blocks of every agent's observation, after the task's own, from
             :data:`swarm_rl.core.blocks.BLOCKS`: ``"agent_ranges"`` (how far the farthest
             neighbour in each bin is) and ``"previous_action"`` (the agent's last action,
-            one-hot); the order given is the order in the observation.
+            one-hot), or from the task's own :attr:`task_blocks`; the order given is the
+            order in the observation.
         shield_labels: filter those labels through the connectivity shield
             (:func:`~swarm_rl.core.links.link_keeping_actions`): a label that could break
             a visibility link becomes the allowed action nearest it, so a policy that
@@ -135,7 +136,7 @@ class SwarmEnv(TaskHooks, Emission, GraphLayout, EnvBase):
         if not isinstance(shield_labels, bool):
             raise ValueError(f"shield_labels must be true or false, got {shield_labels!r}")
         self.shield_labels = shield_labels
-        self.observe = checks.observation_blocks(observe)
+        self.observe = checks.observation_blocks(observe, tuple(self.task_blocks))
         self.max_resample = max_resample
         self.action_centres = self.geometry.action_centres(self.device)
         make_specs(self)

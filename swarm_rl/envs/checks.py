@@ -23,17 +23,29 @@ def non_negative(name: str, value: float) -> float:
     return float(value)
 
 
-def observation_blocks(names) -> tuple[str, ...]:
-    """``observe``: distinct names of :data:`swarm_rl.core.blocks.BLOCKS` (a list or tuple;
-    one comma-separated string, as a command line gives it)."""
+def block_names(names) -> tuple[str, ...]:
+    """Distinct block names from a list or tuple, or from one comma-separated string (as a
+    command line gives it); which names exist is the env's to say (:func:`observation_blocks`)."""
     if isinstance(names, str):
         names = [name.strip() for name in names.split(",") if name.strip()]
     if not isinstance(names, Sequence) or not all(isinstance(name, str) for name in names):
         raise ValueError(f"observe must be a list of block names, got {names!r}")
-    unknown = [name for name in names if name not in BLOCKS]
-    if unknown or len(set(names)) != len(names):
-        raise ValueError(f"observe must list distinct blocks among {', '.join(BLOCKS)}, got {list(names)!r}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"observe must list distinct blocks, got {list(names)!r}")
     return tuple(names)
+
+
+def observation_blocks(names, task_blocks=()) -> tuple[str, ...]:
+    """``observe``: distinct names of :data:`swarm_rl.core.blocks.BLOCKS` or of the task's own
+    optional blocks ``task_blocks`` (:func:`block_names` reads them)."""
+    known = (*BLOCKS, *task_blocks)
+    try:
+        given = block_names(names)
+    except ValueError:
+        given = None
+    if given is None or any(name not in known for name in given):
+        raise ValueError(f"observe must list distinct blocks among {', '.join(known)}, got {names!r}")
+    return given
 
 
 def batch_size(size: int | Sequence[int] | torch.Size) -> torch.Size:

@@ -25,6 +25,10 @@ from swarm_rl.envs.layout import AgentsView
 class TaskHooks:
     """The task hooks of :class:`~swarm_rl.envs.SwarmEnv`, with their defaults."""
 
+    #: the task's own optional observation blocks (``observe``), each ``P`` wide: name -> the
+    #: factor a network multiplies it by; :meth:`_task_blocks` builds them
+    task_blocks: dict[str, float] = {}
+
     @property
     def swarm_radius(self) -> float:
         """Radius of the disc the initial swarm is drawn from."""
@@ -111,7 +115,15 @@ class TaskHooks:
         ``None`` when there are no further blocks."""
         if not self.observe:
             return None
-        return (None,) * (self._observation_dim() // self.num_bins) + tuple(blocks.SCALES[b] for b in self.observe)
+        scales = {**blocks.SCALES, **self.task_blocks}
+        return (None,) * (self._observation_dim() // self.num_bins) + tuple(scales[b] for b in self.observe)
+
+    def _task_blocks(self, state: TensorDict, names: tuple[str, ...]) -> dict[str, torch.Tensor]:
+        """The task's own blocks ``names`` (of :attr:`task_blocks`) of a batch of states, each
+        [n, K, P] float32 of small integers."""
+        if names:
+            raise NotImplementedError(f"{type(self).__name__} declares the blocks {list(names)} but builds none")
+        return {}
 
     def _extra_specs(self) -> dict:
         """Task-specific root observation specs (unbatched)."""

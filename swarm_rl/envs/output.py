@@ -61,7 +61,11 @@ class Emission:
         return out
 
     def _blocks(self, state: TensorDict, graph: torch.Tensor, bins: torch.Tensor) -> list[torch.Tensor]:
-        """The further observation blocks (:attr:`observe`), each [n, K, P]."""
-        return blocks.make_blocks(self.observe, positions=state["positions"], graph=graph, bins=bins,
-                                  previous=state.get("previous_action", None), d_lim=self.d_lim,
-                                  num_bins=self.num_bins)
+        """The further observation blocks (:attr:`observe`), each [n, K, P]: the generic ones
+        of :mod:`swarm_rl.core.blocks`, then the task's own (:meth:`_task_blocks`)."""
+        generic = tuple(name for name in self.observe if name in blocks.BLOCKS)
+        made = dict(zip(generic, blocks.make_blocks(generic, positions=state["positions"], graph=graph, bins=bins,
+                                                    previous=state.get("previous_action", None), d_lim=self.d_lim,
+                                                    num_bins=self.num_bins)))
+        made.update(self._task_blocks(state, tuple(name for name in self.observe if name not in made)))
+        return [made[name] for name in self.observe]

@@ -12,7 +12,8 @@ from swarm_rl.core import blocks
 def make_specs(env) -> None:
     """Set ``env``'s observation, action, reward and done specs (unbatched) and its state names."""
     k, p = env.num_agents, env.num_bins
-    high = max(k, blocks.RANGE_STEPS) if "agent_ranges" in env.observe else k
+    ranged = set(env.observe) - {"previous_action"}  # the blocks that count in range steps (<= RANGE_STEPS)
+    high = max(k, blocks.RANGE_STEPS) if ranged else k
     agents = {"observation": Bounded(0, high, shape=(k, env.observation_dim), dtype=torch.float32)}
     if env.sparse:  # neighbour lists of a width D that changes with the swarm's degree
         agents["neighbours"] = Categorical(k + 1, shape=(k, -1), dtype=torch.int64)

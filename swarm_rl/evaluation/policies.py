@@ -74,9 +74,9 @@ def policy_observation(names, env_kwargs: dict | None = None) -> dict:
             wanted.setdefault(tuple(observed_blocks(load(inner, require=POLICY_FIELDS))), inner)
     given = (env_kwargs or {}).get("observe")
     if given is not None:
-        from swarm_rl.envs.checks import observation_blocks
+        from swarm_rl.envs.checks import block_names
 
-        wanted.setdefault(observation_blocks(given), "the env's observe")
+        wanted.setdefault(block_names(given), "the env's observe")
     if len(wanted) > 1:
         detail = "; ".join(f"{source}: {', '.join(blocks) or 'no further blocks'}" for blocks, source in wanted.items())
         raise ValueError(f"the policies read different observations ({detail}); evaluate them in separate runs")

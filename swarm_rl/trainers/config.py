@@ -53,10 +53,11 @@ def _check(cfg: DictConfig) -> None:
     need(cfg.env.start in START_OPTIONS, "env.start", f"must be one of {', '.join(START_OPTIONS)}")
     need(cfg.env.start == "disc" or starts, "env.start", f"must be 'disc': the {cfg.task} task has no start families")
     need(cfg.env.goal_hold >= 0, "env.goal_hold", "must be >= 0")
+    task_blocks = tuple(get_task(cfg.task).env.task_blocks)
     try:
-        observation_blocks(list(cfg.env.observe))  # the env's own rule
+        observation_blocks(list(cfg.env.observe), task_blocks)  # the env's own rule
     except ValueError:
-        need(False, "env.observe", f"must list distinct blocks among {', '.join(BLOCKS)}")
+        need(False, "env.observe", f"must list distinct blocks among {', '.join((*BLOCKS, *task_blocks))}")
     for name in ("observe", "shield_labels"):
         need(name not in cfg.env.params, f"env.params.{name}", f"is set by the field env.{name}")
     need(cfg.model.aggregate in AGGREGATES, "model.aggregate", f"must be one of {', '.join(AGGREGATES)}")

@@ -30,7 +30,8 @@ class EnvSection:
     # holds, the paper's); evaluation keeps the paper's goal time
     goal_hold: int = 0
     # further observation blocks (swarm_rl.core.blocks.BLOCKS): "agent_ranges" (how far the
-    # farthest neighbour in each bin is), "previous_action" (the agent's last action); the
+    # farthest neighbour in each bin is), "previous_action" (the agent's last action), or the
+    # task's own (particle assignment: "target_ranges", "kept_targets"); the
     # checkpoint records them and evaluations of it build their envs with them
     observe: list = field(default_factory=list)
     # label with the expert's actions as filtered by the connectivity shield (the allowed

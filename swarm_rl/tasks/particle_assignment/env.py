@@ -17,6 +17,7 @@ from swarm_rl.core.cells import cover_counts, radius_pairs, within
 from swarm_rl.core.neighbours import is_connected_pairs
 from swarm_rl.envs.rewards import assignment_reward
 from swarm_rl.envs.starts import sample_disc
+from swarm_rl.tasks.particle_assignment.blocks import TARGET_BLOCKS, target_blocks
 from swarm_rl.tasks.particle_assignment.laws import warm_assignment_expert
 
 
@@ -30,6 +31,10 @@ class ParticleAssignmentEnv(SwarmEnv):
     drawn from two discs of the same radius, the targets' centred ``target_offset`` disc
     radii away in a random direction; a start needs both visibility graphs connected, at
     least one agent seeing a target, and some target uncovered.
+
+    Its own optional blocks (``observe``, :mod:`~swarm_rl.tasks.particle_assignment.blocks`):
+    ``target_ranges`` (per bin, how far the nearest uncovered target is) and
+    ``kept_targets`` (per bin, the targets the agent covers with no other agent closer).
 
     Reward (team, every agent gets it): ``-step_penalty`` per step until every target is
     covered, ``cover_reward`` per newly covered target and ``-collision_penalty`` per pair
@@ -49,6 +54,7 @@ class ParticleAssignmentEnv(SwarmEnv):
 
     task = "particle_assignment"
     min_agents = 1
+    task_blocks = TARGET_BLOCKS
 
     def __init__(
         self,
@@ -118,6 +124,16 @@ class ParticleAssignmentEnv(SwarmEnv):
             "num_covered": covered.sum(-1, keepdim=True),
             "goal": covered.all(-1),
         }
+
+    def _task_blocks(self, state: TensorDict, names: tuple[str, ...]) -> dict[str, torch.Tensor]:
+        if not names:
+            return {}
+        positions, targets = state["positions"], state["targets"]
+        n, k = positions.shape[0], self.num_agents
+        near = radius_pairs(positions, targets, radius=max(self.d_lim, self.eps))
+        made = target_blocks(near, num_agents=n * k, num_targets=n * k, eps=self.eps, d_lim=self.d_lim,
+                             r_in=self.r_in, num_sectors=self.num_sectors)
+        return {name: made[name].view(n, k, -1) for name in names}
 
     def _control(self, state: TensorDict, offsets: torch.Tensor) -> torch.Tensor:
         pd = pd_control(offsets, state["velocities"], kp=self.kp, kd=self.kd)
