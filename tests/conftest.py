@@ -30,13 +30,14 @@ def _strict_device_everywhere():
 
 @pytest.fixture
 def tiny_run() -> list[str]:
-    """Overrides of a training run of one batch (4 updates) on 3-agent swarms, no periodic evaluation,
-    a 2-trial final table at K = 3 (episodes of at most 40 steps), no logger (append the task
-    and the run folder)."""
+    """Overrides of a training run of one batch (4 updates, no second phase) on 3-agent
+    swarms, no periodic evaluation, a 2-trial final table at K = 3 (episodes of at most 40
+    steps), no logger (append the task and the run folder)."""
     return ["env.num_agents=3", "env.num_envs=2", "collector.prefetch=false", "env.params={horizon: 40}",
             "collector.steps_per_batch=6", "loss.segment_length=3", "buffer.updates=4", "model.hidden=[8]",
             "comm_size=2", "eval.interval=0", "eval.final_agents=[3]", "eval.final_trials=2",
-            "eval.baselines=[centralized]", "logger.backend=none", "train.iterations=1", "eval.workers=1"]
+            "eval.baselines=[centralized]", "logger.backend=none", "train.iterations=1", "eval.workers=1",
+            "curriculum=[]"]
 
 
 @pytest.fixture

@@ -355,3 +355,26 @@ def test_the_training_final_table_runs_the_guarded_policy(tmp_path, tiny_run):
     assert [r["policy"] for r in rows] == ["centralized", "learned", "shield:guard:learned"]
     with pytest.raises(ValueError, match="eval.guard.*guided_navigation"):
         load_config(["task=guided_navigation", "eval.guard=true"])
+
+
+def test_the_deadlock_census_finds_each_uncovered_target_and_who_is_next_to_it():
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    bench = Path(__file__).resolve().parents[1] / "benchmarks"
+    sys.path.insert(0, str(bench))
+    try:
+        spec = importlib.util.spec_from_file_location("assignment_deadlocks", bench / "assignment_deadlocks.py")
+        census = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(census)
+    finally:
+        sys.path.remove(str(bench))
+    # agent 0 keeps target 0 and is 0.4 from the uncovered target 1; agent 1 covers target 0
+    # too but farther, so it is free; agent 2 keeps target 2, far away
+    positions = torch.tensor([[0.0, 0.0], [0.25, -0.1], [3.0, 0.0]])
+    targets = torch.tensor([[0.1, 0.0], [0.0, 0.4], [3.0, 0.1]])
+    (target,) = census.uncovered_targets(positions, targets, eps=0.35)
+    assert target["nearest"] == pytest.approx(0.4) and target["nearest_keeps"]
+    assert target["nearest_free"] == pytest.approx(math.hypot(0.25, 0.5))
+    assert census.uncovered_targets(positions, targets[[0, 2]], eps=0.35) == []

@@ -109,9 +109,11 @@ def _row(policy, k, cr=100.0, mean=10.0, **extra):
     return {"policy": policy, "num_agents": k, "convergence_rate": cr, "mean_time": mean, "trials": 20, **extra}
 
 
-def _controller_data(*, ring_cr=100.0, ring_time=11.0, hold=100.0, p95=14.0, pa50_time=14.0, hold_pa=20.0):
+def _controller_data(*, ring_cr=100.0, ring_time=11.0, hold=100.0, p95=14.0, pa50_time=14.0, hold_pa=20.0,
+                     pa100_cr=None):
     """Rows where every target holds for every controller but those the arguments change (for
-    ``deployed_n25`` and ``deployed_pa_n25``)."""
+    ``deployed_n25`` and ``deployed_pa_n25``; ``pa100_cr``: a K = 100 particle-assignment
+    row of every controller with that CR)."""
     rv, deployed = controller.RV_CONTROLLERS, "deployed_n25"
     starts = {"disc": [_row("centralized", 50), *(_row(p, 50, mean=10.5) for p in rv)],
               "ring": [_row("centralized", 50), *(_row(p, 50, cr=ring_cr if p == deployed else 100.0,
@@ -125,6 +127,9 @@ def _controller_data(*, ring_cr=100.0, ring_time=11.0, hold=100.0, p95=14.0, pa5
     assignment += [_row(p, 50, cr=91.0 if p == "deployed_pa_n25" else 99.0,
                         mean=pa50_time if p == "deployed_pa_n25" else 14.0) for p in controller.PA_CONTROLLERS]
     assignment += [_row("guard_hold", k, cr=90.0, mean=hold_pa) for k in (10, 20, 50)]
+    if pa100_cr is not None:
+        assignment += [_row("centralized", 100), _row("guard_hold", 100, cr=80.0, mean=40.0),
+                       *(_row(p, 100, cr=pa100_cr, mean=30.0) for p in controller.PA_CONTROLLERS)]
     return {"starts": starts, "hold": hold_rows, "hold_steps": 300, "size": size, "assignment": assignment}
 
 
@@ -148,6 +153,11 @@ def test_controller_targets_are_met_only_where_every_cell_passes():
     fast_control = _controller_data(hold_pa=13.0)  # the hold policy behind the guard faster at K = 10 and 20
     assert _verdict(fast_control, "Particle assignment, learned_pa_n25: beats guard:hold") == "missed"
     assert _verdict(_controller_data(), "Particle assignment, learned_pa_n25: beats guard:hold") == "met"
+    # K above the large group's (K = 100) is reported, not held to its bar, but must beat the control
+    beyond = _controller_data(pa100_cr=85.0)
+    assert _verdict(beyond, "Particle assignment, learned_pa_n25: CR >= 90% within 1.5x at K = [50]") == "met"
+    assert _verdict(beyond, "Particle assignment, learned_pa_n25: beats guard:hold") == "met"
+    assert _verdict(_controller_data(pa100_cr=75.0), "Particle assignment, learned_pa_n25: beats guard:hold") == "missed"
 
 
 @pytest.mark.slow

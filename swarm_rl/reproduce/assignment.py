@@ -32,7 +32,8 @@ def trajectories(settings: Settings, policies: dict) -> tuple[dict, dict]:
     factory = LabelledPolicies(policies)
     for k in EXAMPLES:
         for name, sampled in (("centralized", False), ("learned_pa_n25", True)):
-            env = make_env("particle_assignment", num_agents=k, batch_size=[1], seed=settings.seed, expert_labels=False)
+            env = make_env("particle_assignment", num_agents=k, batch_size=[1], seed=settings.seed, expert_labels=False,
+                           **factory.observation(name))
             torch.manual_seed(settings.seed)
             episodes = run_episodes(env, factory(name, env), record=True, deterministic=not sampled,
                                     max_steps=40 if settings.quick else None)

@@ -45,7 +45,7 @@ QUICK_STARTS = ("line",)
 HOLD_TRIALS = ({10: 25, 20: 25, 50: 25, 100: 25}, {10: 2})
 HOLD_STEPS = (300, 5)
 SIZE_TRIALS = ({200: 25, 500: 25}, {20: 2})
-PA_TRIALS = ({5: 100, 10: 100, 15: 100, 20: 100, 50: 100}, {5: 2, 10: 2})
+PA_TRIALS = ({5: 100, 10: 100, 15: 100, 20: 100, 50: 100, 100: 25}, {5: 2, 10: 2})
 TARGETS_FILE = Path(__file__).with_name("targets.yaml")  # the thresholds targets() checks
 
 
@@ -137,7 +137,7 @@ def targets(data: dict, goal: dict | None = None) -> list[dict]:
                             p95_ratio=p95_ratio, size_min=size_min)
     rows = data["assignment"]
     ks = sorted({r["num_agents"] for r in rows})
-    small, large = [k for k in ks if k <= pa["small_k"]], [k for k in ks if k >= pa["large_k"]]
+    small, large = [k for k in ks if k <= pa["small_k"]], [k for k in ks if pa["small_k"] < k <= pa["large_k"]]
     for policy in PA_CONTROLLERS:
         for group, least, limit in ((small, pa["small_min"], pa["small_ratio"]),
                                     (large, pa["large_min"], pa["large_ratio"])):

@@ -11,6 +11,6 @@ assignment:         # particle assignment
   small_k: 20       # K up to this: small_min % within small_ratio x the expert's mean t_PA
   small_min: 95
   small_ratio: 1.3
-  large_k: 50       # K from this on: large_min % within large_ratio x
+  large_k: 50       # K above small_k up to this: large_min % within large_ratio x (larger K: reported)
   large_min: 90
   large_ratio: 1.5
