@@ -1,7 +1,8 @@
 """The README's two command lines in a fresh clone, timed, as a new user runs them.
 
     python benchmarks/readme_commands.py --json docs/results/timings/readme_commands.json
-    python benchmarks/readme_commands.py --lines test        # only the test line
+    python benchmarks/readme_commands.py --lines test        # only the test line (with --json, the
+                                                             # file keeps the train line's entry)
 
 Clones this repository's committed HEAD into a temporary folder, runs each ``python3 -m venv
 ...`` line of README.md there with bash (the first trains, the second installs the test
@@ -95,7 +96,16 @@ def main(argv: list[str] | None = None) -> int:
                 print("  " + text)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"machine": machine(), **results}, indent=2) + "\n")
+        about = machine()
+        for r in results.values():
+            r["commit"] = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], check=True,
+                                         capture_output=True, text=True).stdout.strip()
+        kept = {}  # one line rerun: the other line's entry stays, if measured on this machine
+        if args.lines != "both" and args.json.is_file():
+            old = json.loads(args.json.read_text())
+            if old.get("machine") == about:
+                kept = {name: old[name] for name in ("train", "test") if name in old and name not in results}
+        args.json.write_text(json.dumps({"machine": about, **kept, **results}, indent=2) + "\n")
     return 0 if all(r["returncode"] == 0 for r in results.values()) else 1
 
 

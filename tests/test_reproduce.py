@@ -264,6 +264,22 @@ def test_labelled_policies_name_the_observation_blocks_their_files_read(tmp_path
     assert policies.observation("wrapped") == policies.observation("mine") and policies.observation("expert") == {}
     rows = evaluate_labelled(task="rendezvous", policies={"mine": path}, trials_per_k={4: 2}, seed=0, progress=False)
     assert rows[0]["policy"] == "mine" and rows[0]["trials"] == 2
+    # files that read other blocks in one table: separate runs from the same starts
+    plain_env = make_env("rendezvous", num_agents=4, batch_size=[1])
+    plain = save_atomic(policy_payload(task="rendezvous", net=DistributedPolicyNet(
+        obs_dim=plain_env.observation_dim, num_bins=9, comm_size=2, hidden=[8]), env_params=env_params(plain_env),
+        config=None), tmp_path / "plain.pt")
+    both = {"expert": "centralized", "mine": path, "plain": plain}
+    common = dict(task="rendezvous", seed=0, progress=False, env_kwargs={"horizon": 30})
+    mixed = evaluate_labelled(policies=both, trials_per_k={5: 3, 4: 2}, **common)
+    assert [(r["num_agents"], r["policy"]) for r in mixed] == [(k, p) for k in (5, 4) for p in both]
+    for label in both:
+        alone = evaluate_labelled(policies={label: both[label]}, trials_per_k={5: 3, 4: 2}, **common)
+        assert [r for r in mixed if r["policy"] == label] == alone
+    # the same starts in every run: the expert's rows do not change when its env has the blocks
+    expert_with_blocks = evaluate_labelled(policies={"expert": "centralized"}, trials_per_k={5: 3, 4: 2}, **{
+        **common, "env_kwargs": {"horizon": 30, "observe": ["agent_ranges", "previous_action"]}})
+    assert [r for r in mixed if r["policy"] == "expert"] == expert_with_blocks
 
 
 def test_the_scaling_claims_name_the_sizes_the_policy_was_trained_on():

@@ -78,15 +78,24 @@ def evaluate_labelled(*, task: str, policies: dict[str, str | Path], trials_per_
     states of that K), each row with its 95% intervals (:func:`with_intervals`);
     ``hold_steps``: the hold window after the goal, ``workers``: processes, ``env_kwargs``:
     env options (``evaluate``'s), to which the observation blocks the policy files read are
-    added."""
+    added. Policy files that read different blocks are evaluated in separate runs, one per
+    set of blocks (laws with the files that read none): the blocks draw nothing from the
+    env's generator, so every run starts from the same states."""
     labelled = LabelledPolicies(policies)
-    env_kwargs = {**(env_kwargs or {}), **labelled.observation(env_kwargs=env_kwargs)}
+    groups: dict[tuple, list] = {}
+    for label in policies:
+        observe = labelled.observation(label, env_kwargs=env_kwargs).get("observe", [])
+        groups.setdefault(tuple(observe), []).append(label)
     rows = []
-    for trials in dict.fromkeys(trials_per_k.values()):  # one evaluate (one worker pool) per trial count
-        agents = [k for k, n in trials_per_k.items() if n == trials]
-        rows += evaluate(task=task, policies=list(policies), agents=agents, trials=trials, seed=seed,
-                         make_policy=labelled, deterministic=deterministic,
-                         hold_steps=hold_steps, workers=workers, progress=progress, env_kwargs=env_kwargs)
+    for observe, labels in groups.items():
+        kwargs = {**(env_kwargs or {}), **({"observe": list(observe)} if observe else {})}
+        for trials in dict.fromkeys(trials_per_k.values()):  # one evaluate (one worker pool) per trial count
+            agents = [k for k, n in trials_per_k.items() if n == trials]
+            rows += evaluate(task=task, policies=labels, agents=agents, trials=trials, seed=seed,
+                             make_policy=labelled, deterministic=deterministic,
+                             hold_steps=hold_steps, workers=workers, progress=progress, env_kwargs=kwargs)
+    order = {k: i for i, k in enumerate(trials_per_k)}, {label: i for i, label in enumerate(policies)}
+    rows.sort(key=lambda r: (order[0][r["num_agents"]], order[1][r["policy"]]))
     return [with_intervals(r) for r in rows]
 
 
