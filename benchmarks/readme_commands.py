@@ -97,9 +97,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         about = machine()
+        commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], check=True,
+                                capture_output=True, text=True).stdout.strip()
         for r in results.values():
-            r["commit"] = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], check=True,
-                                         capture_output=True, text=True).stdout.strip()
+            r["commit"] = commit
         kept = {}  # one line rerun: the other line's entry stays, if measured on this machine
         if args.lines != "both" and args.json.is_file():
             old = json.loads(args.json.read_text())

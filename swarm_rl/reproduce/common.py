@@ -94,8 +94,8 @@ def evaluate_labelled(*, task: str, policies: dict[str, str | Path], trials_per_
             rows += evaluate(task=task, policies=labels, agents=agents, trials=trials, seed=seed,
                              make_policy=labelled, deterministic=deterministic,
                              hold_steps=hold_steps, workers=workers, progress=progress, env_kwargs=kwargs)
-    order = {k: i for i, k in enumerate(trials_per_k)}, {label: i for i, label in enumerate(policies)}
-    rows.sort(key=lambda r: (order[0][r["num_agents"]], order[1][r["policy"]]))
+    sizes, names = list(trials_per_k), list(policies)
+    rows.sort(key=lambda r: (sizes.index(r["num_agents"]), names.index(r["policy"])))
     return [with_intervals(r) for r in rows]
 
 
