@@ -130,13 +130,12 @@ def radius_pairs(origins: torch.Tensor, points: torch.Tensor | None = None, *, r
             origin = torch.arange(a, b, device=o.device, dtype=index_type).repeat_interleave(per_origin[a:b])
         dx = px.index_select(0, seen).sub_(ox.index_select(0, origin))
         dy = py.index_select(0, seen).sub_(oy.index_select(0, origin))
-        sq = dx * dx + dy * dy
-        kept = (sq <= radius * radius).nonzero().squeeze(-1)
+        kept = (dx * dx + dy * dy <= radius * radius).nonzero().squeeze(-1)
         pieces.append((origin_order.index_select(0, origin.index_select(0, kept)),
                        point_order.index_select(0, seen.index_select(0, kept)),
-                       dx.index_select(0, kept), dy.index_select(0, kept), sq.index_select(0, kept)))
+                       dx.index_select(0, kept), dy.index_select(0, kept)))
         a = b
-    row, col, dx, dy, sq = (torch.cat(parts) for parts in zip(*pieces))
+    row, col, dx, dy = (torch.cat(parts) for parts in zip(*pieces))
     # the dense path's order, by (i, j): key (b K + i) M + j for the pair (b K + i, b M + j),
     # that is M (row - b) + col, with b (the swarm) looked up per row
     key_type = torch.int32 if len(per_origin) * m < 2**31 else torch.int64  # int32 sorts ~8x faster
@@ -145,10 +144,10 @@ def radius_pairs(origins: torch.Tensor, points: torch.Tensor | None = None, *, r
     key = (row_k - swarm) * m + col_k
     if exclude_self:  # both directions; -(x_j - x_i) is exactly x_i - x_j
         key = torch.cat([key, (col_k - swarm) * m + row_k])
-        row, col, dx, dy, sq = torch.cat([row, col]), torch.cat([col, row]), torch.cat([dx, -dx]), \
-            torch.cat([dy, -dy]), torch.cat([sq, sq])
+        row, col, dx, dy = torch.cat([row, col]), torch.cat([col, row]), torch.cat([dx, -dx]), torch.cat([dy, -dy])
     rank = key.argsort()
-    return Pairs(*(t.index_select(0, rank) for t in (row, col, dx, dy, sq)))
+    row, col, dx, dy = (t.index_select(0, rank) for t in (row, col, dx, dy))
+    return Pairs(row, col, dx, dy, dx * dx + dy * dy)  # the squared distance as computed above, exactly
 
 
 def cover_counts(pairs: Pairs, radius: float, num_points: int) -> torch.Tensor:
