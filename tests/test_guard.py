@@ -23,6 +23,7 @@ from swarm_rl.tasks.rendezvous import circumcenter_law
 from swarm_rl.deploy.shield import ConnectivityShield
 from swarm_rl.modules.channel import MessageChannel
 from swarm_rl.tasks import make_env
+from examples_loader import load_benchmark  # tests/examples_loader.py
 
 EPS_RV, EPS_PA, D_LIM = 0.7, 0.35, 1.0
 
@@ -358,18 +359,7 @@ def test_the_training_final_table_runs_the_guarded_policy(tmp_path, tiny_run):
 
 
 def test_the_deadlock_census_finds_each_uncovered_target_and_who_is_next_to_it():
-    import importlib.util
-    import sys
-    from pathlib import Path
-
-    bench = Path(__file__).resolve().parents[1] / "benchmarks"
-    sys.path.insert(0, str(bench))
-    try:
-        spec = importlib.util.spec_from_file_location("assignment_deadlocks", bench / "assignment_deadlocks.py")
-        census = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(census)
-    finally:
-        sys.path.remove(str(bench))
+    census = load_benchmark("assignment_deadlocks")
     # agent 0 keeps target 0 and is 0.4 from the uncovered target 1; agent 1 covers target 0
     # too but farther, so it is free; agent 2 keeps target 2, far away
     positions = torch.tensor([[0.0, 0.0], [0.25, -0.1], [3.0, 0.0]])
