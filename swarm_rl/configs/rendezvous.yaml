@@ -16,14 +16,16 @@
 #   (its velocity follows from it); env.shield_labels has it imitate the expert as filtered
 #   by the connectivity shield. Together they teach the policy to keep the swarm's links
 #   itself (docs/experiments.md: what makes the policy alone keep the swarm together).
-# - curriculum: a second phase of 50 batches of 16 updates from the first phase's policy,
+# - curriculum: a second phase of 50 batches of 10 updates from the first phase's policy,
 #   at a lower learning rate, with K = 50 and K = 100 swarms of every start family (env.mix)
 #   collected beside the K = 10 ones and all three in every update, and the link-keeping term
 #   in the loss (loss.keep_links: the policy's probability of every action that could break a
 #   link is pushed down, not only the label's raised): the policy alone then keeps more
 #   elongated swarms together at K = 50-100 without slowing at K = 10 (docs/experiments.md: a
-#   phase on larger swarms, keeping links in the loss, K = 100 in the phase). The first
-#   phase's run folder is phase0 inside the run's.
+#   phase on larger swarms, keeping links in the loss, K = 100 in the phase). An update
+#   costs about as much as its K = 100 segments; 10 updates a batch teach as much as 16 did
+#   in less time (docs/experiments.md: fewer updates in the phase). The first phase's run
+#   folder is phase0 inside the run's.
 # - The final table also runs the policy behind the connectivity shield and the guard
 #   (eval.shield, eval.guard: the row shield:guard:learned); training is unchanged.
 # docs/benchmarks.md (Training speed) has what this recipe measured; every field is documented
@@ -64,5 +66,5 @@ eval:
   guard: true
 curriculum:
   - {env.mix: [{num_agents: 50, num_envs: 20, start: mixed, patch_of: 0},
-              {num_agents: 100, num_envs: 10, start: mixed, patch_of: 0}], train.iterations: 50, buffer.updates: 16,
+              {num_agents: 100, num_envs: 10, start: mixed, patch_of: 0}], train.iterations: 50, buffer.updates: 10,
      train.lr: 1.0e-3, loss.keep_links: 1.0}
