@@ -41,7 +41,8 @@ Figures (``figure`` markers): ``format=TEMPLATE`` (default ``{value}``) of the o
 selected; with several rows, ``join=TEXT`` formats each and joins them, or
 ``pick=max:FIELD`` / ``pick=min:FIELD`` takes the row with the largest / smallest FIELD;
 ``count=FIELD>=NUMBER`` (or ``<=``, ``>``, ``<``) counts the rows that hold it
-(``format="{count} of {total}"``; a NaN holds nothing).
+(``format="{count} of {total}"``; a NaN holds nothing); ``mean=FIELD`` averages FIELD over
+the rows (``format="{mean:.0f}%"``; every row must have a number there).
 
 A TEMPLATE is a Python format string over the row's fields (``{mean_time:.1f}``); a
 missing value (NaN or an empty cell) renders as ``-``.
@@ -65,7 +66,8 @@ CELL = "{convergence_rate:.0f} / {mean_time:.1f}"
 RESULTS = re.compile(r"<!-- results: (?P<spec>.*?) -->\n(?P<body>.*?)<!-- /results -->", re.S)
 FIGURE = re.compile(r"<!-- figure: (?P<spec>.*?) -->(?P<body>[^<]*)<!-- /figure -->", re.S)
 MARKER = re.compile(r"<!-- /?(results|figure)\b")
-LAYOUT = {"key", "cols", "rows", "cell", "labels", "headers", "corner", "columns", "format", "join", "pick", "count"}
+LAYOUT = {"key", "cols", "rows", "cell", "labels", "headers", "corner", "columns", "format", "join", "pick", "count",
+          "mean"}
 COMPARISONS = {">=": float.__ge__, "<=": float.__le__, ">": float.__gt__, "<": float.__lt__}
 
 
@@ -243,6 +245,9 @@ def figure(rows: list[dict], opts: dict[str, str]) -> str:
     if "count" in opts:  # count=FIELD>=NUMBER: how many of the rows hold it ({count} of {total})
         rows = [_count(rows, opts["count"])]
         template = opts.get("format", "{count}")
+    if "mean" in opts:  # mean=FIELD: its average over the rows ({mean} of {total})
+        rows = [_mean(rows, opts["mean"])]
+        template = opts.get("format", "{mean}")
     if "pick" in opts:
         how, _, field = opts["pick"].partition(":")
         if how not in ("min", "max") or not field:
@@ -271,6 +276,15 @@ def _count(rows: list[dict], condition: str) -> dict:
         raise RenderError(f"count: no field {field!r} (fields: {', '.join(rows[0])})")
     held = sum(1 for r in rows if isinstance(r[field], (int, float)) and COMPARISONS[op](float(r[field]), bound))
     return {"count": held, "total": len(rows)}
+
+
+def _mean(rows: list[dict], field: str) -> dict:
+    if rows and field not in rows[0]:
+        raise RenderError(f"mean: no field {field!r} (fields: {', '.join(rows[0])})")
+    values = [r[field] for r in rows]
+    if not all(isinstance(v, (int, float)) and not math.isnan(v) for v in values):
+        raise RenderError(f"mean={field}: a row has no number there")
+    return {"mean": sum(values) / len(values), "total": len(values)}
 
 
 def render_block(kind: str, spec: str, root: Path) -> str:

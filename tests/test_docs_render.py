@@ -65,6 +65,15 @@ def test_a_count_is_the_number_of_rows_that_hold_the_condition():
     assert render.figure(rows, {"count": "cr>100"}) == "0"
 
 
+def test_a_mean_averages_the_field_over_the_rows_and_refuses_a_missing_value():
+    rows = [{"cr": 100.0}, {"cr": 95.0}, {"cr": 60.0}]
+    assert render.figure(rows, {"mean": "cr", "format": "{mean:.1f} over {total}"}) == "85.0 over 3"
+    with pytest.raises(render.RenderError, match="a row has no number there"):
+        render.figure([*rows, {"cr": float("nan")}], {"mean": "cr"})
+    with pytest.raises(render.RenderError, match="no field 'speed'"):
+        render.figure(rows, {"mean": "speed"})
+
+
 def test_a_changed_table_cell_fails_the_check():
     text = (ROOT / "README.md").read_text()
     m = render.RESULTS.search(text)
