@@ -215,3 +215,18 @@ def test_collection_calls_out_of_order_and_impossible_prefetches_are_clear_error
     in_process.shutdown()
     with pytest.raises(ValueError, match="prefetch needs worker processes"):
         type(in_process)(in_process.collector, seed=3, threads=1, reseed=False, prefetch=True)
+
+
+def test_the_ray_weight_sync_waits_minutes_for_its_workers_and_never_less(monkeypatch):
+    from datetime import timedelta
+
+    from torchrl.weight_update import _ray
+
+    from swarm_rl.trainers.collect import RAY_CONNECT_TIMEOUT, patient_ray_weight_sync
+
+    monkeypatch.setattr(_ray, "_DIST_TIMEOUT", timedelta(seconds=60))  # torchrl's module default
+    patient_ray_weight_sync()
+    assert _ray._DIST_TIMEOUT == RAY_CONNECT_TIMEOUT >= timedelta(minutes=5)
+    monkeypatch.setattr(_ray, "_DIST_TIMEOUT", timedelta(hours=1))
+    patient_ray_weight_sync()
+    assert _ray._DIST_TIMEOUT == timedelta(hours=1)

@@ -31,6 +31,7 @@ from __future__ import annotations
 import importlib.util
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
+from datetime import timedelta
 
 import numpy as np
 import torch
@@ -102,11 +103,31 @@ def training_env(base_env, inflow_shape, *, device=None) -> TransformedEnv:
     return TransformedEnv(base_env, Compose(InitTracker(), primer))
 
 
+# How long the Ray backend's weight sync waits for every collector to join its process
+# group: torchrl's own wait for workers to be ready. Its module default, a minute, is shorter
+# than Ray worker processes take to start and import torch on a busy machine.
+RAY_CONNECT_TIMEOUT = timedelta(minutes=5)
+
+
+def patient_ray_weight_sync() -> None:
+    """Let torchrl's Ray weight sync (its process group and store) wait up to
+    :data:`RAY_CONNECT_TIMEOUT`; called in the trainer's process and in every remote
+    collector, the two ends of the group."""
+    from torchrl.weight_update import _ray
+
+    if hasattr(_ray, "_DIST_TIMEOUT"):
+        _ray._DIST_TIMEOUT = max(_ray._DIST_TIMEOUT, RAY_CONNECT_TIMEOUT)
+
+
 class SeededCollector(Collector):
     """The remote collector of the Ray backend: its ``set_seed`` does what
     ``MultiSyncCollector.set_seed`` does in each local worker (seed the env and the
     process's torch RNG, the policy's sampling, then reset), so both backends collect the
     same batches."""
+
+    def __init__(self, *args, **kwargs):
+        patient_ray_weight_sync()
+        super().__init__(*args, **kwargs)
 
     def set_seed(self, seed: int, static_seed: bool = False) -> int:
         torch.manual_seed(seed)
@@ -252,6 +273,7 @@ def _ray_collector(makers: list[WorkerEnv], policy, *, steps: int, ray_address: 
     if importlib.util.find_spec("ray") is None:
         raise ValueError("config field collector.backend=ray needs Ray: pip install 'swarm-rl[ray]'")
     from torchrl.collectors.distributed import RayCollector
+    patient_ray_weight_sync()
     if len({m.num_envs for m in makers}) > 1:
         raise ValueError(f"config field collector.backend=ray needs env.num_envs divisible by collector.workers, "
                          f"got shares {[m.num_envs for m in makers]}")
