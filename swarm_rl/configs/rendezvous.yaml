@@ -23,9 +23,10 @@
 #   link is pushed down, not only the label's raised): the policy alone then keeps more
 #   elongated swarms together at K = 50-100 without slowing at K = 10 (docs/experiments.md: a
 #   phase on larger swarms, keeping links in the loss, K = 100 in the phase). An update
-#   costs about as much as its K = 100 segments; 10 updates a batch teach as much as 16 did
-#   in less time (docs/experiments.md: fewer updates in the phase). The first phase's run
-#   folder is phase0 inside the run's.
+#   costs about as much as its K = 100 segments; 10 updates a batch cost less time than 16
+#   for a policy that is level with it on some evaluations and behind it on others
+#   (docs/experiments.md: fewer updates in the phase). The first phase's run folder is
+#   phase0 inside the run's.
 # - The final table also runs the policy behind the connectivity shield and the guard
 #   (eval.shield, eval.guard: the row shield:guard:learned); training is unchanged.
 # docs/benchmarks.md (Training speed) has what this recipe measured; every field is documented
