@@ -245,7 +245,7 @@ def figure(rows: list[dict], opts: dict[str, str]) -> str:
     if "count" in opts:  # count=FIELD>=NUMBER: how many of the rows hold it ({count} of {total})
         rows = [_count(rows, opts["count"])]
         template = opts.get("format", "{count}")
-    if "mean" in opts:  # mean=FIELD: its average over the rows ({mean} of {total})
+    if "mean" in opts:  # mean=FIELD: its average over the rows ({mean}, over {total} rows)
         rows = [_mean(rows, opts["mean"])]
         template = opts.get("format", "{mean}")
     if "pick" in opts:
@@ -272,15 +272,18 @@ def _count(rows: list[dict], condition: str) -> dict:
         bound = float(number)
     except ValueError:
         raise RenderError(f"count={condition}: {number!r} is not a number") from None
-    if rows and field not in rows[0]:
-        raise RenderError(f"count: no field {field!r} (fields: {', '.join(rows[0])})")
+    _require_field(rows, field, "count")
     held = sum(1 for r in rows if isinstance(r[field], (int, float)) and COMPARISONS[op](float(r[field]), bound))
     return {"count": held, "total": len(rows)}
 
 
-def _mean(rows: list[dict], field: str) -> dict:
+def _require_field(rows: list[dict], field: str, option: str) -> None:
     if rows and field not in rows[0]:
-        raise RenderError(f"mean: no field {field!r} (fields: {', '.join(rows[0])})")
+        raise RenderError(f"{option}: no field {field!r} (fields: {', '.join(rows[0])})")
+
+
+def _mean(rows: list[dict], field: str) -> dict:
+    _require_field(rows, field, "mean")
     values = [r[field] for r in rows]
     if not all(isinstance(v, (int, float)) and not math.isnan(v) for v in values):
         raise RenderError(f"mean={field}: a row has no number there")
