@@ -9,7 +9,7 @@ from swarm_rl.tasks import RendezvousEnv
 from swarm_rl.core.geometry import diameter, is_connected, pairwise_squared_distances, visibility
 from swarm_rl.envs.starts import (
     START_FAMILIES, START_OPTIONS, START_SAMPLERS, blob_sigma, join_stragglers, sample_disc, sample_mixed,
-    sample_start,
+    sample_start, start_families,
 )
 
 UNIFORM = [name for name in START_FAMILIES if name != "blob"]
@@ -98,6 +98,39 @@ def test_mixed_start_draws_a_family_per_swarm():
     for index, name in enumerate(START_FAMILIES):
         rows = (family == index).nonzero().squeeze(-1)
         assert torch.equal(mixed[rows], START_SAMPLERS[name]((len(rows), k), radius, gen, "cpu")), name
+
+
+def test_joined_start_draws_among_the_listed_families_with_their_weights():
+    assert start_families("mixed+line") == (*START_FAMILIES, "line")
+    assert start_families("disc+line+line") == ("disc", "line", "line")
+    assert start_families("ring") == ("ring",)
+    n, k, radius = 30, 7, 2.0
+    joined = sample_start("disc+line+line", (n, k), radius, torch.Generator().manual_seed(3), "cpu")
+    gen = torch.Generator().manual_seed(3)
+    family = torch.randint(3, (n,), generator=gen)  # one of the three listed names per swarm
+    disc, line = (family == 0).nonzero().squeeze(-1), (family > 0).nonzero().squeeze(-1)
+    assert len(disc) and len(line) > len(disc)  # the line, listed twice, drawn more often here
+    assert torch.equal(joined[disc], START_SAMPLERS["disc"]((len(disc), k), radius, gen, "cpu"))
+    assert torch.equal(joined[line], START_SAMPLERS["line"]((len(line), k), radius, gen, "cpu"))
+    # "mixed" alone draws exactly as before the "+" form existed
+    assert torch.equal(sample_start("mixed", (n, k), radius, torch.Generator().manual_seed(3), "cpu"),
+                       sample_mixed((n, k), radius, torch.Generator().manual_seed(3), "cpu"))
+
+
+@pytest.mark.parametrize("start", ["disc+hexagon", "disc+", "+", "mixed+ mixed", ""])
+def test_joined_start_with_an_unknown_part_is_rejected(start):
+    with pytest.raises(ValueError, match="start must be one of .*joined by"):
+        RendezvousEnv(num_agents=5, start=start)
+
+
+def test_config_accepts_a_joined_start_and_rejects_a_bad_one():
+    from swarm_rl.trainers.config import load_config
+
+    assert load_config(["env.start=mixed+line+dumbbell"]).env.start == "mixed+line+dumbbell"
+    with pytest.raises(ValueError, match="config field env.start must be one of .*joined by '\\+'"):
+        load_config(["env.start=mixed+hexagon"])
+    with pytest.raises(ValueError, match=r"env.mix\[0\]: config field env.start"):
+        load_config(["env.mix=[{num_agents: 50, start: line+oval}]"])
 
 
 def test_patch_pool_is_drawn_from_the_start_family():

@@ -27,7 +27,10 @@ swarm, since the agents' bins are fixed in the world frame.
     cross      uniform in a plus sign of five equal squares
     dumbbell   uniform in two discs of radius rho joined by a 2 rho x rho/2 bridge
 
-``mixed`` draws each swarm's family uniformly among all of these (for training).
+``mixed`` draws each swarm's family uniformly among all of these (for training); names
+joined by ``+`` draw it uniformly among those listed, ``mixed`` standing for all of them
+(``mixed+line+dumbbell``: every family, the line and the dumbbell twice as often, for
+training that dwells on the shapes a policy finds hard).
 
 Past a few thousand agents almost every draw leaves some rim agent out of everyone's sight,
 so rejection alone stops finding connected starts (a disc of 100,000 agents). A swarm still
@@ -162,13 +165,15 @@ START_FAMILIES: tuple[str, ...] = tuple(START_SAMPLERS)
 START_OPTIONS: tuple[str, ...] = (*START_FAMILIES, "mixed")  # what an env's ``start`` accepts
 
 
-def sample_mixed(shape, radius, generator, device) -> torch.Tensor:
-    """Each swarm from a family drawn uniformly among :data:`START_FAMILIES`."""
+def sample_mixed(shape, radius, generator, device, families: Sequence[str] = START_FAMILIES) -> torch.Tensor:
+    """Each swarm from a family drawn uniformly among ``families`` (default
+    :data:`START_FAMILIES`; a name listed twice is drawn twice as often)."""
     n, k = shape
-    family = torch.randint(len(START_FAMILIES), (n,), generator=generator, device=device)
+    family = torch.randint(len(families), (n,), generator=generator, device=device)
     out = torch.empty(n, k, 2, device=device)
-    for index, name in enumerate(START_FAMILIES):
-        rows = (family == index).nonzero().squeeze(-1)
+    for name in dict.fromkeys(families):  # each family once, in the order first listed
+        indices = [i for i, listed in enumerate(families) if listed == name]
+        rows = torch.isin(family, torch.tensor(indices, device=device)).nonzero().squeeze(-1)
         if len(rows):
             out[rows] = START_SAMPLERS[name]((len(rows), k), radius, generator, device)
     return out
@@ -208,18 +213,31 @@ def sample_patch(
     return patch - patch.mean(-2, keepdim=True)
 
 
+def start_families(start: str) -> tuple[str, ...]:
+    """The families a ``start`` draws from, one per swarm: a family's name, ``mixed`` (all
+    of :data:`START_FAMILIES`), or these joined by ``+`` (``mixed+line``: every family,
+    the line twice as often); a ValueError naming the options otherwise."""
+    parts = start.split("+") if isinstance(start, str) else [None]
+    if any(part not in START_OPTIONS for part in parts):
+        raise ValueError(f"start must be one of {', '.join(START_OPTIONS)}, or these joined by '+' "
+                         f"(mixed+line); got {start!r}")
+    return tuple(name for part in parts for name in (START_FAMILIES if part == "mixed" else (part,)))
+
+
 def check_start(start: str) -> str:
-    """``start`` if it names a family or ``mixed``; a ValueError listing them otherwise."""
-    if start not in START_OPTIONS:
-        raise ValueError(f"start must be one of {', '.join(START_OPTIONS)}; got {start!r}")
+    """``start`` if :func:`start_families` accepts it; a ValueError listing the options otherwise."""
+    start_families(start)
     return start
 
 
 def sample_start(start: str, shape: Sequence[int], radius: float, generator: torch.Generator,
                  device) -> torch.Tensor:
-    """``n`` swarms of ``K`` points of family ``start`` (or ``mixed``): shape (n, K) -> [n, K, 2]."""
-    sampler = sample_mixed if check_start(start) == "mixed" else START_SAMPLERS[start]
-    return sampler(tuple(shape), radius, generator, device)
+    """``n`` swarms of ``K`` points of family ``start`` (``mixed``, or families joined by
+    ``+``: one drawn per swarm): shape (n, K) -> [n, K, 2]."""
+    families = start_families(start)
+    if start in START_SAMPLERS:
+        return START_SAMPLERS[start](tuple(shape), radius, generator, device)
+    return sample_mixed(tuple(shape), radius, generator, device, families)
 
 
 def check_patch_of(patch_of: int, num_agents: int) -> int:

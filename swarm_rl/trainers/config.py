@@ -17,7 +17,7 @@ from omegaconf.errors import OmegaConfBaseException
 from swarm_rl.devices import check_device
 from swarm_rl.core.blocks import BLOCKS
 from swarm_rl.envs.checks import observation_blocks
-from swarm_rl.envs.starts import START_OPTIONS
+from swarm_rl.envs.starts import START_OPTIONS, start_families
 from swarm_rl.tasks import get_task, task_names
 from swarm_rl.modules.policy import AGGREGATES, INPUT_NORMS
 from swarm_rl.trainers.collect import BACKENDS, EXPLORATIONS
@@ -50,7 +50,10 @@ def _check(cfg: DictConfig) -> None:
          f"must be 0 or greater than env.num_agents ({cfg.env.num_agents})")
     starts = get_task(cfg.task).starts  # the task takes start families and patches
     need(cfg.env.patch_of == 0 or starts, "env.patch_of", f"must be 0: the {cfg.task} task has no patch starts")
-    need(cfg.env.start in START_OPTIONS, "env.start", f"must be one of {', '.join(START_OPTIONS)}")
+    try:
+        start_families(cfg.env.start)
+    except ValueError:
+        need(False, "env.start", f"must be one of {', '.join(START_OPTIONS)}, or these joined by '+' (mixed+line)")
     need(cfg.env.start == "disc" or starts, "env.start", f"must be 'disc': the {cfg.task} task has no start families")
     need(cfg.env.goal_hold >= 0, "env.goal_hold", "must be >= 0")
     task_blocks = tuple(get_task(cfg.task).env.task_blocks)

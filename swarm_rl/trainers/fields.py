@@ -23,8 +23,10 @@ class EnvSection:
     # starts from the disc.
     patch_of: int = 0
     # shape family of the training starts (tasks with starts; of the M-agent pool with
-    # patch_of): "disc" (the paper's), "mixed" (a family drawn per swarm) or one of
-    # swarm_rl.envs.starts.START_FAMILIES, all at the disc's density
+    # patch_of): "disc" (the paper's), "mixed" (a family drawn per swarm), one of
+    # swarm_rl.envs.starts.START_FAMILIES, or these joined by "+" (a family drawn per swarm
+    # among those listed: "mixed+line" draws the line twice as often as the others), all at
+    # the disc's density
     start: str = "disc"
     # training episodes end once the goal has held this many more steps (0: when it first
     # holds, the paper's); evaluation keeps the paper's goal time
