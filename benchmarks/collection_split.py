@@ -13,9 +13,10 @@ from __future__ import annotations
 
 import time
 
-from swarm_rl import numerics
+from swarm_rl import allocator, numerics
 
 numerics.pin()
+allocator.keep_freed_memory()  # as the CLI does
 
 import torch  # noqa: E402
 from tensordict.nn import TensorDictSequential  # noqa: E402

@@ -17,6 +17,9 @@ machine it moves less with the load than the wall time does.
 ``--closer F`` times the steps of a swarm that has closed in: the start drawn by the reset,
 shrunk about its centroid by ``F`` (so ``1 / F^2`` times the density and the degree), set
 with ``reset(set_state=True)``; the random actions then spread it out again slowly.
+``--malloc keep,system`` runs each configuration with the allocator the CLI sets up
+(:mod:`swarm_rl.allocator`: freed memory kept for the next step) and with the C library's
+own, and ``keep/system`` is the ratio of their agent-steps per second.
 ``--json`` writes every row with the machine.
 """
 
@@ -36,7 +39,11 @@ SCALING_AGENTS = [10, 100, 1000, 3000, 10000]
 
 
 def _measure(task: str, k: int, b: int, labels: bool, layout: str, seconds: float, device: str,
-             cold_expert: bool, queue, closer: float = 1.0) -> None:
+             cold_expert: bool, queue, closer: float = 1.0, malloc: str = "keep") -> None:
+    from swarm_rl import allocator
+
+    if malloc == "keep":  # before the first large tensor, as the CLI does
+        allocator.keep_freed_memory()
     import torch
 
     torch.set_num_threads(1)
@@ -85,10 +92,11 @@ def _measure(task: str, k: int, b: int, labels: bool, layout: str, seconds: floa
 
 
 def measure(task: str, k: int, b: int, labels: bool, seconds: float, *, layout: str = "auto", device: str = "cpu",
-            cold_expert: bool = False, closer: float = 1.0) -> dict:
+            cold_expert: bool = False, closer: float = 1.0, malloc: str = "keep") -> dict:
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
-    proc = ctx.Process(target=_measure, args=(task, k, b, labels, layout, seconds, device, cold_expert, queue, closer))
+    proc = ctx.Process(target=_measure, args=(task, k, b, labels, layout, seconds, device, cold_expert, queue, closer,
+                                                         malloc))
     proc.start()
     while True:  # a child that dies (an error, out of memory) ends the wait with its exit code
         try:
@@ -126,6 +134,8 @@ def main() -> None:
     parser.add_argument("--closer", type=lambda text: [float(v) for v in text.split(",")], default=[1.0],
                         help="comma-separated shrink factors of the start (1: the start itself; 0.5: a swarm "
                              "closed in to 4x the density)")
+    parser.add_argument("--malloc", default="keep",
+                        help="comma-separated allocators: keep (the CLI's, swarm_rl.allocator), system (the C library's)")
     parser.add_argument("--json", help="also write every row to this JSON file")
     args = parser.parse_args()
     if args.agents is None:
@@ -135,37 +145,44 @@ def main() -> None:
     if args.labels is None:
         args.labels = "no" if args.scaling else "both"
     layouts = args.neighbours.split(",")
+    mallocs = args.malloc.split(",")
+    if not set(mallocs) <= {"keep", "system"}:
+        parser.error(f"--malloc takes keep and system, got {args.malloc!r}")
     label_options = {"no": (False,), "yes": (True,), "both": (False, True)}[args.labels]
 
     about = {**results_file.machine(), "device": args.device, "torch_threads": 1}
     print(f"machine: {about['cpu']}, {about['cores']} cores, python {about['python']}, 1 torch thread, "
           f"device {args.device}, load {about['load_start']}")
     print("| task | K | B | expert labels | neighbours | closer | list width | agent-steps/s | ms/step | CPU ms/step "
-          f"| reset s | peak {'GPU' if args.device.startswith('cuda') else 'RSS'} MiB | sparse/dense |")
-    print("|---|---:|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+          f"| reset s | peak {'GPU' if args.device.startswith('cuda') else 'RSS'} MiB | malloc | sparse/dense "
+          "| keep/system |")
+    print("|---|---:|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|")
     rows = []
     for task in args.tasks.split(","):
         for k in args.agents:
             for b in args.batch:
                 for labels, closer in ((lab, c) for lab in label_options for c in args.closer):
                     rate = {}
-                    for layout in layouts:
+                    for layout, malloc in ((lay, m) for lay in layouts for m in mallocs):
                         row = f"| {task} | {k} | {b} | {'yes' if labels else 'no'} | {layout} | {closer:g} |"
                         skip = (layout == "dense" and b * k * k > args.max_pairs) or (
                             labels and task == "particle_assignment" and (b * k > args.max_label_agents or k >= 1000 and b > 1)
                         )
                         if skip:
-                            print(f"{row} skipped | | | | | | |", flush=True)
+                            print(f"{row} skipped | | | | | | {malloc} | | |", flush=True)
                             continue
                         r = measure(task, k, b, labels, args.seconds, layout=layout, device=args.device,
-                                    closer=closer)
-                        rate[layout] = r["agent_steps_per_s"]
-                        ratio = f"{rate['sparse'] / rate['dense']:.2f}" if layout == "sparse" and "dense" in rate else ""
+                                    closer=closer, malloc=malloc)
+                        rate[layout, malloc] = r["agent_steps_per_s"]
+                        dense = rate.get(("dense", malloc)) if layout == "sparse" else None
+                        both = (layout, "keep") in rate and (layout, "system") in rate
+                        keep_over_system = rate[layout, "keep"] / rate[layout, "system"] if both else None
                         print(f"{row} {r['list_width']} | {r['agent_steps_per_s']:,.0f} | {r['ms_per_step']:.2f} | "
-                              f"{r['cpu_ms_per_step']:.2f} | {r['reset_s']:.2f} | "
-                              f"{r['peak_mib']:.0f} | {ratio} |", flush=True)
+                              f"{r['cpu_ms_per_step']:.2f} | {r['reset_s']:.2f} | {r['peak_mib']:.0f} | {malloc} | "
+                              f"{'' if dense is None else f'{rate[layout, malloc] / dense:.2f}'} | "
+                              f"{'' if keep_over_system is None else f'{keep_over_system:.2f}'} |", flush=True)
                         rows.append({"task": task, "K": k, "B": b, "labels": labels, "neighbours": layout,
-                                     "closer": closer, **r})
+                                     "closer": closer, "malloc": malloc, **r})
     results_file.write(args.json, rows, about, seconds=args.seconds, command=" ".join(sys.argv[1:]))
 
 

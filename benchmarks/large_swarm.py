@@ -22,7 +22,7 @@ import torch
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
-from swarm_rl import keys, numerics
+from swarm_rl import allocator, keys, numerics
 from swarm_rl.tasks import make_env
 from swarm_rl.evaluation.policies import load_learned_policy, policy_observation
 from swarm_rl.modules.policy import make_primer
@@ -39,6 +39,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     numerics.pin()
+    allocator.keep_freed_memory()  # as the CLI does
     torch.set_num_threads(1)
     print(f"machine: {platform.machine()}, python {platform.python_version()}, 1 torch thread; "
           f"{args.checkpoint}, K = {args.agents}, B = {args.batch}, neighbours = sparse")

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import torch
 
-from swarm_rl import numerics
+from swarm_rl import allocator, numerics
 from swarm_rl.trainers.config import load_config
 from swarm_rl.trainers.dagger import train
 
@@ -32,6 +32,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("outputs/soak.json"))
     args = parser.parse_args()
     numerics.pin()
+    allocator.keep_freed_memory()  # as the CLI does
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as run_dir:
         cfg = load_config([

@@ -77,9 +77,10 @@ def main() -> None:
     if args.batches < 1 or args.warmup < 0:
         parser.error("--batches must be >= 1 and --warmup >= 0")
 
-    from swarm_rl import numerics
+    from swarm_rl import allocator, numerics
 
     numerics.pin()  # before torch's first kernel, as swarm-rl train does
+    allocator.keep_freed_memory()
     import torch
 
     from swarm_rl.devices import check_device

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import torch
 
-from swarm_rl import numerics
+from swarm_rl import allocator, numerics
 
 
 def _int_list(text: str) -> list[int]:
@@ -282,6 +282,7 @@ def _reproduce(args) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     numerics.pin()  # before torch's first kernel (swarm_rl/numerics.py)
+    allocator.keep_freed_memory()  # before the first large tensor (swarm_rl/allocator.py)
     args = build_parser().parse_args(argv)
     args.argv = argv
     if getattr(args, "threads", 1) < 1:

@@ -2,9 +2,10 @@ import os
 
 import pytest
 
-from swarm_rl import numerics
+from swarm_rl import allocator, numerics
 
 numerics.pin()  # before torch's first kernel: the tests compute as the CLI's subprocesses do
+allocator.keep_freed_memory()  # and allocate as they do
 
 import torch  # noqa: E402
 

@@ -17,10 +17,12 @@ def one_line(error: BaseException) -> str:
 
 
 def _start_process() -> None:
-    """Each pool process: the pinned kernels (before torch's first one) and one torch thread."""
-    from swarm_rl import numerics
+    """Each pool process: the pinned kernels (before torch's first one), the CLI's allocator
+    settings and one torch thread."""
+    from swarm_rl import allocator, numerics
 
     numerics.pin()
+    allocator.keep_freed_memory()
     import torch
 
     torch.set_num_threads(1)

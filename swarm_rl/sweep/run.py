@@ -112,9 +112,10 @@ def _learned(rows: list[dict]) -> list[dict]:
 def train_run(run: Run) -> dict:
     """Skip, resume or start ``run`` exactly as ``swarm-rl train`` (output in the folder's
     ``train.log``); returns its completion marker."""
-    from swarm_rl import numerics
+    from swarm_rl import allocator, numerics
 
     numerics.pin()  # before this process's first torch kernel, as the CLI does
+    allocator.keep_freed_memory()
     now = state(run)
     if now == "done":
         return record(run)
