@@ -8,6 +8,9 @@ warm-started exact solver (:mod:`swarm_rl.core.assignment_warm`, the env's exper
 
     python benchmarks/assignment_throughput.py                 # K = 100, B = 32 and K = 1000, B = 1
     python benchmarks/assignment_throughput.py --points 100x32 --seconds 5 --json out.json
+
+``--malloc system`` runs them with the C library's allocator instead of the CLI's
+(:mod:`swarm_rl.allocator`), for a side-by-side ratio.
 """
 
 from __future__ import annotations
@@ -31,6 +34,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--points", type=_points, default=[(100, 32), (1000, 1)], help="KxB,KxB,...")
     parser.add_argument("--seconds", type=float, default=5.0, help="timed duration per run (at least 5 steps)")
+    parser.add_argument("--malloc", choices=["keep", "system"], default="keep",
+                        help="keep: the CLI's allocator settings (swarm_rl.allocator); system: the C library's own")
     parser.add_argument("--json", help="also write the rows, machine and load to this JSON file")
     args = parser.parse_args()
     about, rows = results_file.machine(), []
@@ -42,16 +47,18 @@ def main() -> None:
     start = time.time()
     for k, b in args.points:
         runs = {
-            "none (no labels)": measure("particle_assignment", k, b, False, args.seconds, layout="dense"),
-            "cold exact": measure("particle_assignment", k, b, True, args.seconds, layout="dense", cold_expert=True),
-            "warm exact": measure("particle_assignment", k, b, True, args.seconds, layout="dense"),
+            "none (no labels)": measure("particle_assignment", k, b, False, args.seconds, layout="dense",
+                                        malloc=args.malloc),
+            "cold exact": measure("particle_assignment", k, b, True, args.seconds, layout="dense", cold_expert=True,
+                                  malloc=args.malloc),
+            "warm exact": measure("particle_assignment", k, b, True, args.seconds, layout="dense", malloc=args.malloc),
         }
         cold = runs["cold exact"]["agent_steps_per_s"]
         for name, r in runs.items():
             ratio = f"{r['agent_steps_per_s'] / cold:.1f}x" if name == "warm exact" else ""
             print(f"| {k} | {b} | {name} | {r['agent_steps_per_s']:,.0f} | {r['ms_per_step']:.2f} | {ratio} |",
                   flush=True)
-            rows.append({"K": k, "B": b, "expert": name, **r,
+            rows.append({"K": k, "B": b, "expert": name, "malloc": args.malloc, **r,
                          "warm_over_cold": r["agent_steps_per_s"] / cold if name == "warm exact" else None,
                          "over_unlabelled": r["cpu_ms_per_step"] / runs["none (no labels)"]["cpu_ms_per_step"]})
     print(f"wall time {time.time() - start:.0f} s, load average {os.getloadavg()[0]:.1f} at the end")
