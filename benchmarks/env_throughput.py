@@ -95,8 +95,8 @@ def measure(task: str, k: int, b: int, labels: bool, seconds: float, *, layout: 
             cold_expert: bool = False, closer: float = 1.0, malloc: str = "keep") -> dict:
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
-    proc = ctx.Process(target=_measure, args=(task, k, b, labels, layout, seconds, device, cold_expert, queue, closer,
-                                                         malloc))
+    proc = ctx.Process(target=_measure,
+                       args=(task, k, b, labels, layout, seconds, device, cold_expert, queue, closer, malloc))
     proc.start()
     while True:  # a child that dies (an error, out of memory) ends the wait with its exit code
         try:
