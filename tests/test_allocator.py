@@ -13,12 +13,13 @@ from swarm_rl import allocator
 
 glibc = pytest.mark.skipif(allocator._glibc() is None, reason="mallopt is glibc's")
 
-# A block of 24 MiB allocated, touched and freed, then one of 20 MiB: the minor page faults
-# of the second, and the variables a spawned child sees. glibc's own thresholds map the
-# first block and unmap it at free, so the second faults all of its pages in afresh; kept,
-# the second fits in the first's freed memory.
+# A block of 24 MiB allocated, touched and freed, then one of 20 MiB, straight through the C
+# library's malloc before anything else is allocated: the minor page faults of the second,
+# and the variables a spawned child sees. glibc's own thresholds map the first block and
+# unmap it at free, so the second faults all of its pages in afresh; kept, the second fits in
+# the first's freed memory.
 _PROBE = """
-import json, multiprocessing as mp, os, resource
+import ctypes, json, multiprocessing as mp, os, resource
 from swarm_rl import allocator
 
 
@@ -26,14 +27,19 @@ def child_variables(queue):
     queue.put({name: os.environ.get(name) for name in allocator.VARIABLES})
 
 
+def touched_and_freed(libc, size):
+    libc.malloc.restype = ctypes.c_void_p
+    block = libc.malloc(size)
+    ctypes.memset(block, 1, size)
+    libc.free(ctypes.c_void_p(block))
+
+
 if __name__ == "__main__":
     kept = allocator.keep_freed_memory()
-    import torch
-
-    torch.set_num_threads(1)
-    torch.ones(6 << 20).sum()  # 24 MiB, touched and freed at once
+    libc = ctypes.CDLL(None)
+    touched_and_freed(libc, 24 << 20)
     before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-    torch.ones(5 << 20).sum()  # 20 MiB
+    touched_and_freed(libc, 20 << 20)
     faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
     spawn = mp.get_context("spawn")
     queue = spawn.Queue()
@@ -57,7 +63,7 @@ def _probe(tmp_path, **environment) -> dict:
 
 
 @glibc
-def test_kept_memory_spares_the_steps_their_page_faults_and_reaches_child_processes(tmp_path):
+def test_kept_memory_spares_a_reused_block_its_page_faults_and_reaches_child_processes(tmp_path):
     kept, system = _probe(tmp_path), _probe(tmp_path, SWARM_RL_MALLOC="system")
     assert kept["kept"] and not system["kept"]
     assert kept["child"] == {name: str(value) for name, value in allocator.VARIABLES.items()}
