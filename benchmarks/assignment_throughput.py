@@ -46,13 +46,11 @@ def main() -> None:
     print("|---:|---:|---|---:|---:|---:|")
     start = time.time()
     for k, b in args.points:
-        runs = {
-            "none (no labels)": measure("particle_assignment", k, b, False, args.seconds, layout="dense",
-                                        malloc=args.malloc),
-            "cold exact": measure("particle_assignment", k, b, True, args.seconds, layout="dense", cold_expert=True,
-                                  malloc=args.malloc),
-            "warm exact": measure("particle_assignment", k, b, True, args.seconds, layout="dense", malloc=args.malloc),
-        }
+        def run(labels: bool, **options) -> dict:
+            return measure("particle_assignment", k, b, labels, args.seconds, layout="dense", malloc=args.malloc,
+                           **options)
+
+        runs = {"none (no labels)": run(False), "cold exact": run(True, cold_expert=True), "warm exact": run(True)}
         cold = runs["cold exact"]["agent_steps_per_s"]
         for name, r in runs.items():
             ratio = f"{r['agent_steps_per_s'] / cold:.1f}x" if name == "warm exact" else ""

@@ -169,11 +169,12 @@ def sample_mixed(shape, radius, generator, device, families: Sequence[str] = STA
     """Each swarm from a family drawn uniformly among ``families`` (default
     :data:`START_FAMILIES`; a name listed twice is drawn twice as often)."""
     n, k = shape
-    family = torch.randint(len(families), (n,), generator=generator, device=device)
+    names = list(dict.fromkeys(families))  # each family once, in the order first listed
+    listed = torch.tensor([names.index(name) for name in families], device=device)
+    family = listed[torch.randint(len(families), (n,), generator=generator, device=device)]
     out = torch.empty(n, k, 2, device=device)
-    for name in dict.fromkeys(families):  # each family once, in the order first listed
-        indices = [i for i, listed in enumerate(families) if listed == name]
-        rows = torch.isin(family, torch.tensor(indices, device=device)).nonzero().squeeze(-1)
+    for index, name in enumerate(names):
+        rows = (family == index).nonzero().squeeze(-1)
         if len(rows):
             out[rows] = START_SAMPLERS[name]((len(rows), k), radius, generator, device)
     return out
